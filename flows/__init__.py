@@ -1,0 +1,1 @@
+"""Prefect flows wiring `seil_core` stages into resumable round DAGs, plus the `seil` CLI."""
