@@ -1,0 +1,370 @@
+"""One LIBERO task as a small env: reset to an official initial state (optionally E_aug-perturbed),
+step 7-D OSC_POSE delta actions, LIBERO's own BDDL success check, state or camera observations.
+
+Observation keys follow the LIBERO HDF5 datasets, so imported demos and our rollouts share them:
+  joint_states (7,) arm joint angles; gripper_states (2,) finger joint positions;
+  ee_states (6,) end-effector position + axis-angle orientation (LIBERO's create_dataset.py);
+  state mode adds object_states (see `object_states_size`); rgb mode adds agentview_rgb and
+  eye_in_hand_rgb (H, W, 3) uint8, right way up. All float observations are float32.
+Quaternions returned by this module are (x, y, z, w), robosuite's convention.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco/robosuite are imported: headless GL
+
+import contextlib
+import io
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+
+from envs.suites import SETTLE_STEPS, SUITES, TaskSpec, get_task, init_states, list_tasks
+
+if TYPE_CHECKING:
+    from envs.eaug import EAug
+
+OBS_MODES = ("state", "rgb")
+CAMERAS = {"agentview_rgb": "agentview", "eye_in_hand_rgb": "robot0_eye_in_hand"}
+ENTITY_DIM = 8  # per task entity in object_states: pos (3), quat xyzw (4), joint position (1)
+# Seed for LIBERO's one-off fixture placement at construction (see LiberoEnv.__init__).
+FIXTURE_SEED = 0
+_ARTICULATION_PREDICATES = ("open", "close", "turnon", "turnoff")
+_UNSTABLE_WARNINGS = {
+    mujoco.mjtWarning.mjWARN_BADQACC: "bad QACC (NaN/Inf/huge acceleration)",
+    mujoco.mjtWarning.mjWARN_BADQVEL: "bad QVEL (NaN/Inf/huge velocity)",
+    mujoco.mjtWarning.mjWARN_BADQPOS: "bad QPOS (NaN/Inf/huge position)",
+}
+
+
+def _suite_goal_entities(suite: str) -> list[list[str]]:
+    from libero.libero.envs import bddl_utils
+
+    return [_goal_entities(bddl_utils.robosuite_parse_problem(t.bddl_file)["goal_state"])
+            for t in list_tasks(suite)]
+
+
+def _goal_entities(goal_state) -> list[str]:
+    names: list[str] = []
+    for predicate in goal_state:
+        for name in predicate[1:]:
+            if name not in names:
+                names.append(name)
+    return names
+
+
+def object_states_size(suite: str) -> int:
+    """Length of the `object_states` vector for every task of `suite`: ENTITY_DIM times the most
+    goal-predicate entities any task of the suite names (shorter tasks are zero-padded)."""
+    if suite not in SUITES:
+        raise ValueError(f"unknown LIBERO suite {suite!r}; valid suites: {', '.join(SUITES)}")
+    return ENTITY_DIM * max(len(e) for e in _suite_goal_entities(suite))
+
+
+def make(suite: str, task: int | str, *, obs: str = "state", image_size: int = 128,
+         antialias: bool = True, seed: int | None = None) -> "LiberoEnv":
+    """Build the env for one task. `seed` seeds the env's own RNG, used when reset() is given no
+    seed (E_aug offsets); `antialias=False` renders without multisampling (about 1.4x faster)."""
+    spec = get_task(suite, task)
+    if obs not in OBS_MODES:
+        raise ValueError(f"unknown obs mode {obs!r}; valid: {', '.join(OBS_MODES)}")
+    if not (isinstance(image_size, (int, np.integer)) and 8 <= image_size <= 1024):
+        raise ValueError(f"image_size must be an int in 8..1024, got {image_size!r}")
+    return LiberoEnv(spec, obs_mode=obs, image_size=int(image_size), antialias=antialias, seed=seed)
+
+
+class LiberoEnv:
+    action_dim = 7
+
+    def __init__(self, spec: TaskSpec, *, obs_mode: str = "state", image_size: int = 128,
+                 antialias: bool = True, seed: int | None = None):
+        from libero.libero.envs.env_wrapper import ControlEnv
+
+        self.spec = spec
+        self.obs_mode = obs_mode
+        self.image_size = image_size
+        self.antialias = antialias
+        self._rng = np.random.default_rng(seed)
+        self._init_states = init_states(spec.suite, spec.index)
+        # LIBERO samples fixture poses (cabinet, stove, rack, ...) from 2 cm regions with the
+        # global numpy RNG at every non-deterministic reset, and the initial states do not record
+        # them. We sample them once, under a fixed seed, and never again (resets below are
+        # deterministic), so every env of a task in every process has the same fixtures and
+        # reset_to(state) reproduces a scene exactly. The caller's global RNG state is kept.
+        rng_state = np.random.get_state()
+        np.random.seed(FIXTURE_SEED)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                wrapper = ControlEnv(bddl_file_name=spec.bddl_file, use_camera_obs=False,
+                                     has_renderer=False, has_offscreen_renderer=False,
+                                     hard_reset=False, ignore_done=True,
+                                     horizon=10 * spec.horizon + 1000)
+        finally:
+            np.random.set_state(rng_state)
+        self.raw = wrapper.env  # the LIBERO problem env (a robosuite MujocoEnv)
+        # Observations are computed here from the sim; robosuite's observables would be computed
+        # every substep and thrown away.
+        for observable in self.raw._observables.values():
+            observable.set_enabled(False)
+        self._model = self.raw.sim.model._model
+        self._data = self.raw.sim.data._data
+        self._robot = self.raw.robots[0]
+        problem = self.raw.parsed_problem
+        self.goal_predicates = [tuple(p) for p in problem["goal_state"]]
+        self.object_names = list(self.raw.objects_dict)
+        self.task_objects = _goal_entities(problem["goal_state"])
+        self._articulated = {p[1] for p in self.goal_predicates if p[0] in _ARTICULATION_PREDICATES}
+        self._object_states_size = object_states_size(spec.suite)
+        self._renderers: dict[int, mujoco.Renderer] = {}
+        self._scene_option = mujoco.MjvOption()
+        self._scene_option.geomgroup[0] = 0  # robosuite hides collision geoms (group 0)
+        if not antialias:
+            # Read when a render context is built: 0 turns off multisample anti-aliasing.
+            self._model.vis.quality.offsamples = 0
+        self._t = 0
+        self._ever_success = False
+        self._ended: str | None = None
+        self._warnings0 = np.zeros(len(_UNSTABLE_WARNINGS), dtype=np.int64)
+        self.last_reset_info: dict = {}
+
+    # ----- episode control -------------------------------------------------------------------
+    def reset(self, init_state: int | None = None, *, eaug: "EAug | None" = None,
+              seed: int | None = None) -> dict:
+        """Start an episode from official initial state `init_state` (an index; None: index 0, or
+        an index drawn from `seed` when one is given), optionally perturbed by E_aug (offsets from
+        `seed`, or from the env's RNG when no seed is given; the seed used is recorded), then
+        LIBERO's settle steps. Details in `last_reset_info`."""
+        n = len(self._init_states)
+        if seed is not None and not isinstance(seed, (int, np.integer)):
+            raise ValueError(f"seed must be an int or None, got {seed!r}")
+        if init_state is None:
+            index = 0 if seed is None else int(np.random.default_rng(seed).integers(n))
+        elif isinstance(init_state, (int, np.integer)) and 0 <= init_state < n:
+            index = int(init_state)
+        else:
+            raise ValueError(f"init_state must be an index 0..{n - 1} (or None), got {init_state!r}")
+        self._restart(self._init_states[index])
+        offsets: dict[str, list[float]] = {}
+        tries = 0
+        if eaug is not None:
+            from envs.eaug import perturb
+
+            if seed is None:
+                seed = int(self._rng.integers(2**31))
+            offsets, tries = perturb(self, eaug, self._init_states[index], seed=int(seed),
+                                     context=f"{self.spec.suite}/{self.spec.name} init_state {index}")
+        zero = np.zeros(self.action_dim)
+        for _ in range(SETTLE_STEPS):
+            self.raw.step(zero)
+        self._begin_episode()
+        self.last_reset_info = {"init_state_index": index, "eaug_offsets": offsets,
+                                "eaug_tries": tries, "seed": None if seed is None else int(seed)}
+        return self._obs()
+
+    def reset_to(self, state: np.ndarray) -> dict:
+        """Start an episode from a flattened sim state (no settle steps), e.g. to replay a demo."""
+        self._restart(state)
+        self._begin_episode()
+        self.last_reset_info = {"init_state_index": None, "eaug_offsets": {}, "eaug_tries": 0,
+                                "seed": None}
+        return self._obs()
+
+    def _restart(self, state: np.ndarray) -> None:
+        state = self._check_state(state)
+        # deterministic_reset skips LIBERO's re-sampling of object and fixture placements (the
+        # state below overwrites objects anyway) and robosuite's model reload.
+        self.raw.deterministic_reset = True
+        try:
+            self.raw.reset()
+        finally:
+            self.raw.deterministic_reset = False
+        # The gripper's command memory survives a soft reset in robosuite (a hard reset rebuilds
+        # it); left alone, a gripper closed at the end of one episode closes in the next one.
+        self._robot.gripper.current_action = np.zeros(self._robot.gripper.dof)
+        self.set_state(state)
+
+    def _begin_episode(self) -> None:
+        self._t = 0
+        self._ever_success = False
+        self._ended = None
+        self._warnings0 = self._warning_counts()
+
+    def step(self, action) -> tuple[dict, bool, dict]:
+        """One 20 Hz control step. done: success reached, horizon reached, or the sim went
+        unstable; info: success (ever succeeded this episode), t, failure_reason ('' / 'horizon'
+        / 'unstable: ...')."""
+        action = self._check_action(action)
+        if self._ended is not None:
+            raise RuntimeError(f"episode already ended ({self._ended}); call reset() first")
+        self.raw.step(action)
+        self._t += 1
+        reason = self._instability()
+        if reason:
+            self._ended = reason
+            return self._obs(safe=False), True, {"success": False, "t": self._t,
+                                                 "failure_reason": reason}
+        self._ever_success = self._ever_success or self.success()
+        failure = ""
+        if self._t >= self.spec.horizon:
+            self._ended = "horizon"
+            failure = "" if self._ever_success else "horizon"
+        done = self._ever_success or self._ended is not None
+        return self._obs(), done, {"success": self._ever_success, "t": self._t,
+                                   "failure_reason": failure}
+
+    def success(self) -> bool:
+        """LIBERO's check: the AND of the task's BDDL goal predicates, in the current state."""
+        return bool(self.raw._check_success())
+
+    # ----- state ---------------------------------------------------------------------------
+    def get_state(self) -> np.ndarray:
+        """Flattened MuJoCo state [time, qpos, qvel] (LIBERO's init-state and HDF5 format)."""
+        return np.asarray(self.raw.sim.get_state().flatten(), dtype=np.float64)
+
+    def set_state(self, state: np.ndarray) -> None:
+        state = self._check_state(state)
+        self.raw.sim.set_state_from_flattened(state)
+        self.raw.sim.forward()
+        self.raw._post_process()
+
+    def _check_state(self, state) -> np.ndarray:
+        state = np.asarray(state, dtype=np.float64)
+        expected = 1 + self._model.nq + self._model.nv
+        if state.shape != (expected,):
+            raise ValueError(f"state must have shape ({expected},) = [time, qpos ({self._model.nq}),"
+                             f" qvel ({self._model.nv})] for {self.spec.name}, got {state.shape}")
+        if not np.isfinite(state).all():
+            raise ValueError("state contains NaN or infinite values")
+        return state
+
+    def _check_action(self, action) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be a numeric array of shape ({self.action_dim},), got "
+                             f"{type(action).__name__}") from None
+        if a.shape != (self.action_dim,):
+            raise ValueError(f"action must have shape ({self.action_dim},) (OSC_POSE delta xyz, "
+                             f"delta axis-angle, gripper -1 open/+1 close), got shape {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        return a
+
+    def _warning_counts(self) -> np.ndarray:
+        return np.array([self._data.warning[w].number for w in _UNSTABLE_WARNINGS], dtype=np.int64)
+
+    def _instability(self) -> str:
+        new = self._warning_counts() > self._warnings0
+        if new.any():
+            names = [text for (w, text), hit in zip(_UNSTABLE_WARNINGS.items(), new) if hit]
+            return "unstable: MuJoCo warning " + "; ".join(names)
+        if not (np.isfinite(self._data.qpos).all() and np.isfinite(self._data.qvel).all()):
+            return "unstable: NaN or infinite value in qpos/qvel"
+        return ""
+
+    # ----- observations --------------------------------------------------------------------
+    def _obs(self, safe: bool = True) -> dict:
+        obs = {"joint_states": self.joint_states(),
+               "gripper_states": self.gripper_qpos().astype(np.float32),
+               "ee_states": self._ee_states()}
+        if self.obs_mode == "state":
+            obs["object_states"] = self._object_states()
+        elif safe:
+            obs.update(self._render_cameras(self.image_size))
+        else:  # an unstable sim may not render; keep the keys and shapes
+            obs.update({k: np.zeros((self.image_size, self.image_size, 3), np.uint8) for k in CAMERAS})
+        if not safe:
+            for k, v in obs.items():
+                if v.dtype == np.float32:
+                    obs[k] = np.nan_to_num(v)
+        return obs
+
+    def joint_states(self) -> np.ndarray:
+        return self._data.qpos[self._robot._ref_joint_pos_indexes].astype(np.float32)
+
+    def _ee_states(self) -> np.ndarray:
+        import robosuite.utils.transform_utils as T
+
+        return np.concatenate([self.eef_pos(), T.quat2axisangle(self.eef_quat())]).astype(np.float32)
+
+    def _object_states(self) -> np.ndarray:
+        out = np.zeros(self._object_states_size, dtype=np.float32)
+        for i, name in enumerate(self.task_objects):
+            pos, quat = self.object_pose(name)
+            joint = self._joint_position(name) if name in self._articulated else 0.0
+            out[i * ENTITY_DIM:(i + 1) * ENTITY_DIM] = np.concatenate([pos, quat, [joint]])
+        return out
+
+    def _joint_position(self, name: str) -> float:
+        obj = self.raw.get_object(name)
+        for joint in getattr(obj, "joints", None) or []:
+            jid = self._model.joint(joint).id
+            if self._model.jnt_type[jid] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                return float(self._data.qpos[self._model.jnt_qposadr[jid]])
+        return 0.0
+
+    # ----- rendering -----------------------------------------------------------------------
+    def _renderer(self, size: int) -> mujoco.Renderer:
+        # Built on first use, so state-mode envs pay for a GL context only if they render.
+        if size not in self._renderers:
+            self._renderers[size] = mujoco.Renderer(self._model, height=size, width=size)
+        return self._renderers[size]
+
+    def _render(self, camera: str, size: int) -> np.ndarray:
+        renderer = self._renderer(size)
+        renderer.update_scene(self._data, camera=camera, scene_option=self._scene_option)
+        return renderer.render()  # mujoco.Renderer flips rows: right way up
+
+    def _render_cameras(self, size: int) -> dict:
+        return {key: self._render(cam, size) for key, cam in CAMERAS.items()}
+
+    def first_frame(self, size: int = 128) -> np.ndarray:
+        """The agentview image of the current scene, (size, size, 3) uint8, right way up."""
+        return self._render(CAMERAS["agentview_rgb"], int(size))
+
+    # ----- read-only views for scripted experts ----------------------------------------------
+    def eef_pos(self) -> np.ndarray:
+        return np.array(self._data.site_xpos[self._robot.eef_site_id])
+
+    def eef_quat(self) -> np.ndarray:
+        """End-effector (robot0_right_hand body) orientation, (x, y, z, w)."""
+        bid = self._model.body(self._robot.robot_model.eef_name).id
+        w, x, y, z = self._data.xquat[bid]
+        return np.array([x, y, z, w])
+
+    def gripper_qpos(self) -> np.ndarray:
+        return np.array(self._data.qpos[self._robot._ref_gripper_joint_pos_indexes])
+
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World pose (pos, quat xyzw) of a movable object, a fixture (root body) or a region
+        (its site)."""
+        if name in self.raw.objects_dict or name in self.raw.fixtures_dict:
+            bid = self.raw.obj_body_id[name]
+            w, x, y, z = self._data.xquat[bid]
+            return np.array(self._data.xpos[bid]), np.array([x, y, z, w])
+        if name in self.raw.object_sites_dict:
+            sid = self._model.site(name).id
+            wxyz = np.empty(4)
+            mujoco.mju_mat2Quat(wxyz, self._data.site_xmat[sid])
+            return np.array(self._data.site_xpos[sid]), np.array([*wxyz[1:], wxyz[0]])
+        valid = sorted([*self.raw.objects_dict, *self.raw.fixtures_dict, *self.raw.object_sites_dict])
+        raise ValueError(f"unknown object {name!r} in {self.spec.name}; valid: {', '.join(valid)}")
+
+    @property
+    def t(self) -> int:
+        return self._t
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            # mujoco 2.3.7's Renderer has no close(); free its GL resources explicitly.
+            renderer._mjr_context.free()
+            renderer._gl_context.free()
+        self._renderers.clear()
+        if self.raw is not None:
+            self.raw.close()
+            self.raw = None
+
+    def __repr__(self) -> str:
+        return f"LiberoEnv({self.spec.suite}/{self.spec.index} {self.spec.name!r}, obs={self.obs_mode})"
