@@ -28,14 +28,17 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
 pip=("$VENV/bin/python" -m pip install -q --disable-pip-version-check)
+# This machine's pip config lists local wheel folders; pip warns once per package about the ones
+# that don't exist. Those warnings are noise here.
+quiet() { "$@" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2); }
 # torch first, pinned: anything that pulls torch later finds it satisfied instead of fetching CUDA.
 echo "[setup] installing torch (CPU)"
-"${pip[@]}" -c constraints.txt "torch==2.13.0"
+quiet "${pip[@]}" -c constraints.txt "torch==2.13.0"
 echo "[setup] installing seil and its dependencies"
-"${pip[@]}" -c constraints.txt -e ".[dev]"
+quiet "${pip[@]}" -c constraints.txt -e ".[dev]"
 # robosuite/LIBERO require opencv-python (Qt build); reinstalling the headless build last leaves
 # the cv2/ files from the build that needs no display libraries. See constraints.txt.
-"${pip[@]}" -c constraints.txt --no-deps --force-reinstall "opencv-python-headless==4.11.0.86"
+quiet "${pip[@]}" -c constraints.txt --no-deps --force-reinstall "opencv-python-headless==4.11.0.86"
 "$VENV/bin/python" -m pip check
 rm -f "$VENV"/.seil-setup-*
 touch "$stamp"

@@ -1,0 +1,130 @@
+"""`seil demos`: N successful scripted-expert demos per task, from distinct initial states.
+
+For each task, the official initial states are tried in order, in waves of as many as are still
+needed; a wave's successes are accepted in initial-state order, so the demos chosen do not depend on
+the number of workers or on which worker finished first. Episodes are appended to a store built
+beside the output as they are accepted and the store is moved into place once every task has its N.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from envs.eaug import EAug
+from envs.suites import get_task, list_tasks
+from envs.workers import Job, Result, WorkerPool
+
+
+@dataclass(frozen=True)
+class DemoSpec:
+    """What one expert episode records (the payload of its Job)."""
+    first_frame_size: int = 128
+
+
+def expert_episode(env, job: Job) -> dict:
+    """Worker-side: one expert episode, returned as arrays ready for the store."""
+    from envs.experts import run_expert_episode
+
+    spec: DemoSpec = job.payload
+    observations, actions, success, info = run_expert_episode(
+        env, job.init_state, eaug=job.eaug, seed=job.seed, stop_on_success=False)
+    first_frame = None
+    if success and observations:
+        # The selector's input is the scene at the first recorded step; resets are deterministic,
+        # so resetting with the same arguments reproduces it.
+        env.reset(init_state=job.init_state, **({"eaug": job.eaug, "seed": job.seed} if job.eaug else {}))
+        first_frame = env.first_frame(spec.first_frame_size)
+    data = {}
+    if success and observations:
+        data = {k: np.stack([o[k] for o in observations]) for k in observations[0]}
+        data["action"] = actions.astype(np.float32)
+    return {"success": success, "data": data, "first_frame": first_frame, "info": info,
+            "reset_info": dict(env.last_reset_info)}
+
+
+class DemoError(RuntimeError):
+    """Not enough successful expert demos for a task; the message names the task and how many."""
+
+
+def generate_demos(
+    suite: str,
+    shots: int,
+    out: str | Path,
+    *,
+    tasks: Sequence[int | str] | None = None,
+    obs: str = "state",
+    image_size: int = 128,
+    first_frame_size: int = 128,
+    eaug: EAug | None = None,
+    seed: int = 0,
+    workers: int = 2,
+    max_init_states: int | None = None,
+    overwrite: bool = False,
+    progress: Callable[[str], None] | None = None,
+):
+    """Write `shots` successful expert demos per task of `suite` to the store at `out`."""
+    from seil_core.store import Episode, EpisodeMeta, TrajectoryStore, atomic_output
+
+    if shots < 1:
+        raise ValueError(f"shots must be >= 1, got {shots}")
+    specs = [get_task(suite, t) for t in tasks] if tasks else list_tasks(suite)
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out}: already exists (pass --overwrite to replace it)")
+    limit = {s.index: min(max_init_states or s.n_init_states, s.n_init_states) for s in specs}
+    payload = DemoSpec(first_frame_size=first_frame_size)
+    accepted = {s.index: 0 for s in specs}
+    next_state = {s.index: 0 for s in specs}
+    tried = {s.index: 0 for s in specs}
+    by_index = {s.index: s for s in specs}
+
+    def wave() -> list[Job]:
+        jobs = []
+        for s in specs:
+            need = shots - accepted[s.index]
+            for _ in range(max(0, min(need, limit[s.index] - next_state[s.index]))):
+                i = next_state[s.index]
+                next_state[s.index] += 1
+                jobs.append(Job(suite=suite, task=s.index, init_state=i, eaug=eaug,
+                                seed=seed * 1000 + i if eaug else None, obs=obs,
+                                image_size=image_size, payload=payload,
+                                job_id=(s.index, i)))
+        return jobs
+
+    with atomic_output(out) as tmp, WorkerPool(workers, expert_episode) as pool:
+        store = TrajectoryStore.create(tmp, overwrite=True)
+        while jobs := wave():
+            results: list[Result] = list(pool.map(jobs))
+            for r in sorted(results, key=lambda r: r.job_id):
+                task_index, init_state = r.job_id
+                spec = by_index[task_index]
+                tried[task_index] += 1
+                if not r.ok and "Traceback" in r.error:
+                    # A bug in the expert or env, not a failed demo: trying 49 more states won't help.
+                    raise DemoError(f"expert episode {spec.name} init state {init_state} raised:\n{r.error}")
+                ok = r.ok and r.value["success"] and accepted[task_index] < shots
+                if progress:
+                    why = "" if ok else (r.error.strip().splitlines()[-1] if not r.ok else
+                                         r.value["info"].get("expert_outcome", "failed"))
+                    progress(f"{spec.name} init {init_state}: {'ok' if ok else 'failed: ' + str(why)}")
+                if not ok:
+                    continue
+                v = r.value
+                meta = EpisodeMeta(
+                    task_index=task_index, task_name=spec.name, instruction=spec.instruction,
+                    source="expert", round=0, init_state_index=init_state,
+                    eaug_offsets=v["reset_info"].get("eaug_offsets") or {},
+                    seed=r.job.seed, success=True,
+                    extra={"suite": suite, "origin": "scripted-expert", "obs_mode": obs},
+                )
+                store.append(Episode(data=v["data"], meta=meta, first_frame=v["first_frame"]))
+                accepted[task_index] += 1
+        short = {by_index[t].name: (n, tried[t]) for t, n in accepted.items() if n < shots}
+        if short:
+            detail = ", ".join(f"{name}: {n}/{shots} from {k} initial states" for name, (n, k) in short.items())
+            raise DemoError(f"not enough successful expert demos ({detail}); nothing written to {out}")
+        store.finalize()
+    return TrajectoryStore.open(out)
