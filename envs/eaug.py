@@ -8,6 +8,7 @@ Resampling is per object: only the objects involved in a collision or a topple g
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -110,8 +111,10 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
     offsets {object: [dx, dy]} and the number of placements tried; deterministic given `seed`."""
     rng = np.random.default_rng(seed)
     m, d = env._model, env._data
-    scene = _Scene(env)
-    support = _supports(env)
+    cache = env._eaug_cache
+    if "scene" not in cache:
+        cache["scene"], cache["support"] = _Scene(env), _supports(env)
+    scene, support = cache["scene"], cache["support"]
     names = env.object_names
     free = [n for n in names if n not in support]  # objects that get their own offset
     qadr = {}
@@ -120,14 +123,18 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
         if m.jnt_type[jid] != mujoco.mjtJoint.mjJNT_FREE:
             raise ValueError(f"{context}: object {n} has no free joint; E_aug cannot move it")
         qadr[n] = m.jnt_qposadr[jid]
-    reference = scene.contacts(d)
     zero = np.zeros(env.action_dim)
-    # Official initial states are not at rest (LIBERO drops objects from a few cm), so a placement
-    # is judged against where the unperturbed scene comes to rest, shifted by the offset.
-    for _ in range(eaug.settle_steps):
-        env.raw.step(zero)
-    rest = {n: (d.qpos[qadr[n]:qadr[n] + 3].copy(), d.qpos[qadr[n] + 3:qadr[n] + 7].copy())
-            for n in names}
+    key = (hashlib.sha1(np.ascontiguousarray(state).tobytes()).hexdigest(), eaug.settle_steps)
+    if key not in cache:
+        reference = scene.contacts(d)
+        # Official initial states are not at rest (LIBERO drops objects from a few cm): heights
+        # are judged against where the unperturbed scene comes to rest.
+        for _ in range(eaug.settle_steps):
+            env.raw.step(zero)
+        rest = {n: (d.qpos[qadr[n]:qadr[n] + 3].copy(), d.qpos[qadr[n] + 3:qadr[n] + 7].copy())
+                for n in names}  # where the unperturbed scene comes to rest
+        cache[key] = reference, rest
+    reference, rest = cache[key]
     own = {n: rng.uniform(-eaug.magnitude, eaug.magnitude, 2) for n in free}
     problems: list[str] = []
     for attempt in range(1, eaug.max_tries + 1):
@@ -147,9 +154,14 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
                 env.raw.step(zero)
             for n in names:
                 pos, quat = d.qpos[qadr[n]:qadr[n] + 3], d.qpos[qadr[n] + 3:qadr[n] + 7]
-                expected = rest[n][0] + np.array([*offsets[n], 0.0])
-                drift = float(np.abs(pos - expected).max()) if np.isfinite(pos).all() else np.inf
-                tilt = _tilt(rest[n][1], quat)
+                # x, y against the placement; z against the unperturbed rest height (objects are
+                # dropped from a few cm); tilt against either orientation. Some official states
+                # interpenetrate and eject an object: judged against the placement, not that.
+                placed_xy = state[1 + qadr[n]:3 + qadr[n]] + offsets[n]
+                drift = max(float(np.abs(pos[:2] - placed_xy).max()), abs(pos[2] - rest[n][0][2]))
+                if not np.isfinite(drift):
+                    drift = np.inf
+                tilt = min(_tilt(rest[n][1], quat), _tilt(state[4 + qadr[n]:8 + qadr[n]], quat))
                 if drift > eaug.max_drift or tilt > eaug.max_tilt:
                     bad.add(n)
                     problems.append(f"{n} off by {drift * 100:.1f} cm, tilted {np.degrees(tilt):.0f} deg")

@@ -4,8 +4,13 @@ step 7-D OSC_POSE delta actions, LIBERO's own BDDL success check, state or camer
 Observation keys follow the LIBERO HDF5 datasets, so imported demos and our rollouts share them:
   joint_states (7,) arm joint angles; gripper_states (2,) finger joint positions;
   ee_states (6,) end-effector position + axis-angle orientation (LIBERO's create_dataset.py);
-  state mode adds object_states (see `object_states_size`); rgb mode adds agentview_rgb and
-  eye_in_hand_rgb (H, W, 3) uint8, right way up. All float observations are float32.
+  state mode adds object_states: for each entity the BDDL goal predicates name (objects,
+  fixtures, regions; in predicate order) its pose, pos (3) + quat xyzw (4), and a joint position
+  (1: the hinge/slide joint of an entity in an open/close/turnon/turnoff predicate, else 0; a pose
+  alone does not show a knob turned), zero-padded to the suite's largest task: 16 for
+  libero_spatial, libero_object and libero_goal (2 entities), 32 for libero_10 (4 entities).
+  rgb mode adds agentview_rgb and eye_in_hand_rgb (H, W, 3) uint8, right way up (LIBERO's HDF5
+  images are stored as rendered, upside down). All float observations are float32.
 Quaternions returned by this module are (x, y, z, w), robosuite's convention.
 """
 from __future__ import annotations
@@ -128,6 +133,7 @@ class LiberoEnv:
         self._ended: str | None = None
         self._warnings0 = np.zeros(len(_UNSTABLE_WARNINGS), dtype=np.int64)
         self.last_reset_info: dict = {}
+        self._eaug_cache: dict = {}  # E_aug's per-task and per-initial-state references
 
     # ----- episode control -------------------------------------------------------------------
     def reset(self, init_state: int | None = None, *, eaug: "EAug | None" = None,
@@ -226,8 +232,17 @@ class LiberoEnv:
     def set_state(self, state: np.ndarray) -> None:
         state = self._check_state(state)
         self.raw.sim.set_state_from_flattened(state)
+        # The solver's warm start is not part of the state; clearing it makes the state alone
+        # determine what follows (bit-identical replays from the same state).
+        self._data.qacc_warmstart[:] = 0
         self.raw.sim.forward()
         self.raw._post_process()
+        # robosuite's OSC controller caches the end-effector pose until its next update and keeps
+        # its last goal; refreshed here, the next action is relative to the pose just set (not
+        # to the pose before set_state).
+        controller = self._robot.controller
+        controller.update(force=True)
+        controller.reset_goal()
 
     def _check_state(self, state) -> np.ndarray:
         state = np.asarray(state, dtype=np.float64)
@@ -309,7 +324,14 @@ class LiberoEnv:
     def _renderer(self, size: int) -> mujoco.Renderer:
         # Built on first use, so state-mode envs pay for a GL context only if they render.
         if size not in self._renderers:
-            self._renderers[size] = mujoco.Renderer(self._model, height=size, width=size)
+            try:
+                self._renderers[size] = mujoco.Renderer(self._model, height=size, width=size)
+            except Exception as e:
+                gl = os.environ.get("MUJOCO_GL")
+                raise RuntimeError(
+                    f"cannot create a headless OpenGL context with MUJOCO_GL={gl} ({e}). EGL needs "
+                    "libegl1 libegl-mesa0 libgl1-mesa-dri; the fallback is OSMesa (libosmesa6): "
+                    "MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa") from e
         return self._renderers[size]
 
     def _render(self, camera: str, size: int) -> np.ndarray:

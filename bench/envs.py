@@ -1,0 +1,156 @@
+"""Simulator throughput: raw MuJoCo vs our LIBERO env in each observation mode, reset cost, and
+1 vs 2 worker processes, all measured in one run on one task.
+
+    python bench/envs.py [--suite libero_object --task 0 --steps 200 --out bench.json]
+
+Ratios are against the raw simulator: env steps/s divided by (mj_step/s / substeps), substeps
+being the MuJoCo steps per 20 Hz control step (25 at LIBERO's 2 ms timestep). 1.0 would mean the
+env costs nothing beyond physics; the rest is robosuite's controller, LIBERO's predicates, our
+observations and rendering.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+# Run as a script, this file's folder would shadow the `envs` package.
+_here = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
+sys.path.insert(0, os.path.dirname(_here))
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def random_episode(env, job):
+    """Worker episode: reset, then `job.payload` steps of uniform random actions."""
+    rng = np.random.default_rng(job.seed)
+    env.reset(job.init_state)
+    for _ in range(job.payload):
+        _, done, _ = env.step(rng.uniform(-1, 1, 7))
+        if done:
+            break
+    return env.t
+
+
+def raw_mj_steps_per_s(env, n: int) -> float:
+    import mujoco
+
+    data = mujoco.MjData(env._model)
+    env.reset(0)
+    state = env.get_state()
+    nq = env._model.nq
+    data.time, data.qpos[:], data.qvel[:] = state[0], state[1:1 + nq], state[1 + nq:]
+    data.ctrl[:] = env._data.ctrl  # gravity-compensating torques of a holding arm
+    mujoco.mj_forward(env._model, data)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(env._model, data)
+    return n / (time.perf_counter() - t0)
+
+
+def env_steps_per_s(env, steps: int, seed: int = 0) -> float:
+    rng = np.random.default_rng(seed)
+    env.reset(1)
+    done_steps, elapsed = 0, 0.0
+    while done_steps < steps:
+        t0 = time.perf_counter()
+        _, done, _ = env.step(rng.uniform(-1, 1, 7))
+        elapsed += time.perf_counter() - t0
+        done_steps += 1
+        if done:
+            env.reset(1)
+    return steps / elapsed
+
+
+def reset_seconds(env, n: int, eaug=None) -> float:
+    t0 = time.perf_counter()
+    for i in range(n):
+        env.reset(i % env.spec.n_init_states, eaug=eaug, seed=i if eaug is not None else None)
+    return (time.perf_counter() - t0) / n
+
+
+def workers_steps_per_s(suite: str, task: int, n_workers: int, episodes: int, length: int) -> float:
+    from envs.workers import Job, WorkerPool
+
+    with WorkerPool(n_workers, random_episode, timeout_s=600) as pool:
+        # Build each worker's env first: the pool's steady state is what rollouts see.
+        warm = pool.run([Job(suite, task, init_state=0, seed=0, payload=1) for _ in range(n_workers)])
+        assert all(r.ok for r in warm), [r.error for r in warm]
+        jobs = [Job(suite, task, init_state=i % 50, seed=i, payload=length) for i in range(episodes)]
+        t0 = time.perf_counter()
+        results = pool.run(jobs)
+        elapsed = time.perf_counter() - t0
+    assert all(r.ok for r in results), [r.error for r in results if not r.ok]
+    return sum(r.value for r in results) / elapsed
+
+
+def main(argv=None) -> dict:
+    from envs.eaug import EAug
+    from envs.libero_env import make
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", default="libero_object")
+    ap.add_argument("--task", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=300, help="env steps per single-process mode")
+    ap.add_argument("--resets", type=int, default=10)
+    ap.add_argument("--episodes", type=int, default=8, help="episodes per worker-pool run")
+    ap.add_argument("--length", type=int, default=100, help="steps per worker episode")
+    ap.add_argument("--out", help="also write the figures as JSON here")
+    args = ap.parse_args(argv)
+
+    rows = []  # (what, value, unit, env steps/s or None)
+    env = make(args.suite, args.task)
+    substeps = int(round(env.raw.control_timestep / env.raw.model_timestep))
+    mj = raw_mj_steps_per_s(env, 20 * substeps * 10)
+    rows.append(("raw mujoco mj_step", mj, "mj_step/s", None))
+    rows.append(("env `state`", env_steps_per_s(env, args.steps), "steps/s", True))
+    rows.append(("reset (official init state + 5 settle steps)", reset_seconds(env, args.resets), "s", None))
+    rows.append(("reset with E_aug (3 cm)", reset_seconds(env, args.resets, EAug()), "s", None))
+    env.reset(0)
+    t0 = time.perf_counter()
+    env.first_frame(128)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    env.first_frame(128)
+    later = time.perf_counter() - t0
+    rows.append(("first_frame(128) in `state` mode, first call (builds GL context)", first, "s", None))
+    rows.append(("first_frame(128) in `state` mode, later calls", later, "s", None))
+    env.close()
+    for antialias in (True, False):
+        env = make(args.suite, args.task, obs="rgb", image_size=128, antialias=antialias)
+        env.reset(0)  # builds the renderer
+        label = "env `rgb` 128 px, 2 cameras" + ("" if antialias else ", no anti-aliasing")
+        rows.append((label, env_steps_per_s(env, max(30, args.steps // 5)), "steps/s", True))
+        env.close()
+    one = workers_steps_per_s(args.suite, args.task, 1, args.episodes, args.length)
+    two = workers_steps_per_s(args.suite, args.task, 2, args.episodes, args.length)
+    rows.append(("1 worker process, `state`, incl. resets", one, "steps/s", True))
+    rows.append(("2 worker processes, `state`, incl. resets (total)", two, "steps/s", True))
+
+    sim_limit = mj / substeps
+    print(f"\n{args.suite} task {args.task}, {substeps} substeps per env step, raw-sim limit "
+          f"{sim_limit:.0f} env steps/s; ratio = env steps/s / (mj_step/s / {substeps})\n")
+    print("| measurement | value | unit | ratio to raw sim |")
+    print("|---|---|---|---|")
+    figures = {}
+    for what, value, unit, is_rate in rows:
+        ratio = value / sim_limit if is_rate else None
+        print(f"| {what} | {value:.3g} | {unit} | {'' if ratio is None else f'{ratio:.3f}'} |")
+        figures[what] = {"value": value, "unit": unit, "ratio_to_raw_sim": ratio}
+    print(f"\n2 workers / 1 worker: {two / one:.2f}x; cores: {os.cpu_count()}")
+    out = {"suite": args.suite, "task": args.task, "substeps": substeps, "figures": figures,
+           "workers_speedup": two / one, "cpu_count": os.cpu_count()}
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=1)
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""The worker pool: results for every job, crashes and hangs detected, retried or reported."""
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from envs.workers import Job, WorkerPool
+
+
+def episode(env, job):
+    """Test episode: behaviour chosen by job.payload, no simulator unless job.suite is set."""
+    what = job.payload
+    if what == "crash" or (what == "crash-once" and job.attempt == 1):
+        os._exit(3)
+    if what == "segfault":
+        os.kill(os.getpid(), signal.SIGSEGV)
+    if what == "hang" or (what == "hang-once" and job.attempt == 1):
+        time.sleep(600)
+    if what == "raise":
+        raise ValueError("boom from episode_fn")
+    if what == "threads":
+        return os.environ.get("OMP_NUM_THREADS"), os.environ.get("MUJOCO_GL")
+    if what == "sim":
+        import numpy as np
+
+        obs = env.reset(job.init_state, seed=job.seed)
+        for _ in range(3):
+            obs, done, info = env.step(np.zeros(7))
+        return os.getpid(), id(env), info["t"], obs["object_states"].shape
+    return ("ok", job.job_id, os.getpid())
+
+
+def test_results_for_every_job_and_progress():
+    seen = []
+    with WorkerPool(2, episode, timeout_s=60) as pool:
+        results = pool.run([Job(None, payload=i) for i in range(6)] + [Job(None, payload="threads")],
+                           progress=lambda done, total, r: seen.append((done, total)))
+    assert [r.job_id for r in results] == list(range(7))
+    assert all(r.ok and r.attempts == 1 for r in results)
+    assert [r.value[1] for r in results[:6]] == list(range(6))
+    assert len({r.worker_pid for r in results}) == 2
+    assert results[6].value == ("1", os.environ.get("MUJOCO_GL", "egl"))
+    assert seen == [(i, 7) for i in range(1, 8)]
+
+
+def test_exception_is_a_failed_result_with_traceback():
+    with WorkerPool(1, episode, timeout_s=60) as pool:
+        bad, good = pool.run([Job(None, payload="raise"), Job(None, payload="after")])
+    assert not bad.ok and bad.attempts == 1
+    assert "ValueError: boom from episode_fn" in bad.error and "Traceback" in bad.error
+    assert good.ok and good.worker_pid == bad.worker_pid  # the worker lived on
+
+
+def test_crash_retried_then_reported():
+    with WorkerPool(2, episode, timeout_s=60, retries=1) as pool:
+        results = pool.run([Job(None, payload="crash-once"), Job(None, payload="crash"),
+                            Job(None, payload="segfault"), Job(None, payload="fine")])
+        assert pool.replaced == 5  # crash-once 1, crash 2, segfault 2
+    once, always, segv, fine = results
+    assert once.ok and once.attempts == 2 and "exit code 3" in once.history[0]
+    assert not always.ok and always.attempts == 2 and "exit code 3" in always.error
+    assert not segv.ok and "SIGSEGV" in segv.error
+    assert fine.ok
+
+
+def test_hang_times_out_retried_or_reported():
+    with WorkerPool(2, episode, timeout_s=3, retries=1) as pool:
+        t0 = time.monotonic()
+        hang, once, fine = pool.run([Job(None, payload="hang"), Job(None, payload="hang-once"),
+                                     Job(None, payload="fine")])
+        assert time.monotonic() - t0 < 30
+    assert not hang.ok and hang.attempts == 2 and "timeout" in hang.error
+    assert once.ok and once.attempts == 2 and "timeout" in once.history[0]
+    assert fine.ok
+
+
+def test_no_retry_when_retries_zero():
+    with WorkerPool(1, episode, timeout_s=60, retries=0) as pool:
+        (r,) = pool.run([Job(None, payload="crash-once")])
+    assert not r.ok and r.attempts == 1 and "crashed" in r.error
+
+
+@pytest.mark.slow
+def test_env_built_once_per_worker_and_reused():
+    jobs = [Job("libero_object", 0, init_state=i, payload="sim") for i in range(4)]
+    with WorkerPool(2, episode, timeout_s=300) as pool:
+        results = pool.run(jobs)
+    assert all(r.ok for r in results), [r.error for r in results]
+    by_pid = {}
+    for r in results:
+        pid, env_id, t, shape = r.value
+        assert t == 3 and shape == (16,)
+        by_pid.setdefault(pid, set()).add(env_id)
+    assert all(len(ids) == 1 for ids in by_pid.values())  # one env per worker, reused
