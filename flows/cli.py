@@ -4,6 +4,10 @@ Heavy imports (torch, simulator, prefect) happen inside the commands, so `seil -
 """
 from __future__ import annotations
 
+import os
+from pathlib import Path
+from typing import Optional
+
 import typer
 
 from envs import cli as envs_cli
@@ -18,6 +22,45 @@ app = typer.Typer(
 )
 core_cli.register(app)
 envs_cli.register(app)
+
+
+def prefect_env(root: str | Path = "artifacts") -> None:
+    """Prefect settings every SEIL process uses, set before prefect is imported: a PREFECT_HOME
+    under the artifact root (prefect creates it on import), no telemetry, a start-up timeout that
+    survives a loaded 2-core machine."""
+    os.environ.setdefault("PREFECT_HOME", str(Path(root).resolve() / ".prefect"))
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
+    os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+
+
+@app.command("evolve")
+def evolve_cmd(
+    config: Path = typer.Option(..., help="Run config YAML (see configs/)."),
+    name: Optional[str] = typer.Option(None, help="Run name: artifacts go to ROOT/runs/NAME (default: the config's file name)."),
+    root: str = typer.Option("artifacts", help="Artifact root: a folder or an fsspec URL."),
+) -> None:
+    """Run a SEIL evolution locally (Prefect's temporary local API; no server needed). Re-running the
+    same command resumes: finished stages come back cached."""
+    from seil_core.config import ConfigError, RunConfig
+
+    try:
+        cfg = RunConfig.from_yaml(config)
+    except ConfigError as e:
+        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(2)
+    prefect_env(root)
+    from flows.evolve import evolve
+
+    summary = evolve(cfg, name=name or config.stem, root=root)
+    typer.echo("")
+    for r in summary["rounds"]:
+        cached = [s for s, v in r["stages"].items() if v["cached"]]
+        typer.echo(f"round {r['round']}: SR base {100 * r['success_rate']['base']:.1f}%  "
+                   f"EMA {100 * r['success_rate']['ema']:.1f}%"
+                   + (f"  (cached: {', '.join(cached)})" if cached else ""))
+    typer.echo(f"run folder: {summary['run_dir']}  wall {summary['wall_seconds']:.0f} s  "
+               f"Prefect share {100 * summary['prefect_share']:.1f}%")
 
 
 def main() -> None:

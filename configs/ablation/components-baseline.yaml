@@ -1,0 +1,3 @@
+# Table II (components), row 'baseline': the paper setting with only this changed.
+extends: ../paper.yaml
+rounds: 0

@@ -1,0 +1,3 @@
+# Table V (selector input): the selector sees the first frame + actions, or actions only.
+extends: ../paper.yaml
+selector_variant: sequence

@@ -1,0 +1,121 @@
+"""SEIL's evolution as Prefect flows: `evolve` runs rounds as subflows until the round limit or
+saturation; each `seil-round` is one resumable DAG:
+
+    train-policy (+ EMA) -> evaluate base | evaluate EMA
+                         -> record base | record EMA   (E_aug, worker processes, side by side)
+                         -> select (selector scores, k per task by the scheme) -> merge-pool
+
+Round k trains pi_k on pool_k (round 0: the expert demos), measures SR_k, and, unless it is the last
+round, records demonstrations with pi_k and its EMA copy and grows pool_{k+1}. The selector is trained
+once per run on the expert demos. Every artifact lives under `<root>/runs/<name>/`.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+from prefect import flow, get_run_logger
+from prefect.task_runners import ThreadPoolTaskRunner
+
+from flows.caching import Artifact
+from flows.stages import run_stage
+from seil_core.artifacts import ArtifactRoot
+from seil_core.config import RunConfig
+
+MODELS = ("base", "ema")
+
+
+def saturated(history: list[float], patience: int) -> bool:
+    """True when the last `patience` rounds did not beat the best success rate before them."""
+    if len(history) <= patience:
+        return False
+    best_before = max(history[:-patience])
+    return max(history[-patience:]) <= best_before
+
+
+def _result(future) -> tuple[Artifact, bool]:
+    artifact = future.result()
+    return artifact, future.state.name == "Cached"
+
+
+@flow(name="seil-round", task_runner=ThreadPoolTaskRunner(max_workers=2), log_prints=True)
+def round_flow(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artifact | None,
+               history: list[float]) -> dict[str, Any]:
+    """One round: train, evaluate, and (unless the run stops here) record, select and merge."""
+    logger = get_run_logger()
+    rd = Path(run_dir) / f"round-{k:03d}"
+    stages: dict[str, dict] = {}
+
+    def note(name: str, artifact: Artifact, cached: bool) -> Artifact:
+        stages[name] = {"cached": cached, "seconds": artifact.seconds, "started": artifact.started,
+                        "info": artifact.info, "path": artifact.path}
+        logger.info(f"round {k} {name}: {'cached' if cached else f'{artifact.seconds:.1f} s'} {artifact.info}")
+        return artifact
+
+    policy = note("train-policy", *_result(run_stage(
+        "train-policy", cfg, rd / "policy", label=f"train-policy r{k}", params={"round": k},
+        inputs={"pool": pool})))
+    evals = {m: run_stage("evaluate", cfg, rd / f"eval-{m}.json", label=f"evaluate-{m} r{k}",
+                          params={"model": m, "round": k}, inputs={"policy": policy}) for m in MODELS}
+    sr = {m: note(f"evaluate-{m}", *_result(f)).info["success_rate"] for m, f in evals.items()}
+    per_task = {m: json.loads(Path(rd / f"eval-{m}.json").read_text())["official"] for m in MODELS}
+    history = [*history, sr["base"]]
+    stop = k >= cfg.rounds or saturated(history, cfg.patience)
+    next_pool = None
+    if not stop:
+        models = MODELS if cfg.maug else ("base",)
+        records = {m: run_stage("record", cfg, rd / f"rollouts-{m}.zarr", label=f"record-{m} r{k}",
+                                params={"model": m, "round": k}, inputs={"policy": policy}) for m in models}
+        recorded = {f"rollouts_{m}": note(f"record-{m}", *_result(f)) for m, f in records.items()}
+        selected = note("select", *_result(run_stage(
+            "select", cfg, rd / "selected.zarr", label=f"select r{k}", params={"round": k},
+            inputs={"selector": selector, **recorded})))
+        next_pool = note("merge-pool", *_result(run_stage(
+            "merge-pool", cfg, rd / "pool.zarr", label=f"merge-pool r{k}",
+            inputs={"pool": pool, "selected": selected})))
+    print(f"round {k}: success rate base {sr['base']:.1%}  EMA {sr['ema']:.1%}"
+          + ("" if next_pool is None else f"  pool -> {next_pool.info.get('episodes')} episodes"))
+    return {"round": k, "success_rate": sr, "per_task": per_task, "pool": next_pool,
+            "stopped": stop, "stages": stages}
+
+
+@flow(name="seil-evolve", log_prints=True)
+def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts") -> dict[str, Any]:
+    """A whole SEIL run: expert demos, the selector, then rounds until the limit or saturation."""
+    t0 = time.time()
+    artifacts = ArtifactRoot(root)
+    run_dir = Path(artifacts.run_dir(name))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config.model_dump(), sort_keys=False))
+    stages: dict[str, dict] = {}
+
+    demos, cached = _result(run_stage("expert-demos", config, run_dir / "demos.zarr", label="expert-demos"))
+    stages["expert-demos"] = {"cached": cached, "seconds": demos.seconds, "started": demos.started,
+                              "info": demos.info}
+    selector = None
+    if config.use_selector and config.rounds > 0:
+        selector, cached = _result(run_stage("train-selector", config, run_dir / "selector",
+                                             label="train-selector", inputs={"demos": demos}))
+        stages["train-selector"] = {"cached": cached, "seconds": selector.seconds,
+                                    "started": selector.started, "info": selector.info}
+
+    pool, history, rounds = demos, [], []
+    for k in range(config.rounds + 1):
+        result = round_flow.with_options(flow_run_name=f"{name}-round-{k:03d}")(
+            config, str(run_dir), k, pool, selector, history)
+        rounds.append(result)
+        history.append(result["success_rate"]["base"])
+        if result["stopped"]:
+            break
+        pool = result["pool"]
+
+    summary = {"name": name, "run_dir": str(run_dir), "config": config.model_dump(),
+               "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
+               "run_stages": stages, "started": t0, "wall_seconds": time.time() - t0}
+    from flows.report import publish
+
+    publish(summary, run_dir)
+    return summary

@@ -1,0 +1,186 @@
+"""The stages of a SEIL round as Prefect tasks: each wraps one `seil_core`/`envs` function from
+artifact paths to an artifact path, and never passes arrays.
+
+Every stage body is a plain function `body(cfg, out, **inputs) -> Artifact info`; `run_stage`
+computes the stage's cache key, checks the artifact already at its output path, and submits the
+Prefect task (refreshing Prefect's cache when that artifact is not exactly what the key promises).
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from prefect import task
+from prefect.futures import PrefectFuture
+
+from flows.caching import Artifact, Kind, StageKeyPolicy, make_artifact, stage_key, valid_output, write_manifest
+from seil_core.config import RunConfig
+
+
+# ----------------------------------------------------------------------------- stage bodies
+def demos_body(cfg: RunConfig, out: str) -> dict:
+    """Round 0's pool: the user's demo store (copied, so the run owns it) or scripted experts'."""
+    from seil_core.store import TrajectoryStore, write_subset
+
+    if cfg.demos:
+        src = TrajectoryStore.open(cfg.demos)
+        indices = [i for i, m in enumerate(src.metas()) if m.source == "expert" and m.success
+                   and (cfg.tasks is None or m.task_index in cfg.tasks)]
+        if not indices:
+            raise ValueError(f"{cfg.demos}: no successful expert episodes for tasks {cfg.tasks or 'all'}")
+        store = write_subset(src, indices, out)
+    else:
+        from envs.demos import generate_demos
+
+        store = generate_demos(cfg.suite, cfg.shots, out, tasks=cfg.tasks, obs=cfg.obs,
+                               seed=cfg.seed, workers=cfg.workers, overwrite=True)
+    return {"episodes": len(store)}
+
+
+def train_body(cfg: RunConfig, out: str, pool: Artifact, round: int) -> dict:
+    from seil_core.train import train
+
+    ckpt = train(pool.path, out, preset=cfg.preset, steps=cfg.train_steps, seed=cfg.seed + round,
+                 resume=True, progress=False, overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay})
+    return {"checkpoint": str(ckpt)}
+
+
+def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int) -> dict:
+    from envs.eaug import EAug
+    from seil_core.rollout import record_rollouts
+
+    store = record_rollouts(
+        _checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
+        episodes=cfg.rollouts_per_model, eaug=EAug(magnitude=cfg.eaug_magnitude) if cfg.eaug else None,
+        round=round, workers=_half_workers(cfg), seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
+        out=out, horizon=cfg.horizon)
+    metas = store.metas()
+    return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
+
+
+def selector_body(cfg: RunConfig, out: str, demos: Artifact) -> dict:
+    from seil_core.selector import SelectorConfig, train_selector
+
+    train_selector(demos.path, out, SelectorConfig(variant=cfg.selector_variant, epochs=cfg.selector_epochs,
+                                                   seed=cfg.seed))
+    return {}
+
+
+def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None, **rollouts: Artifact) -> dict:
+    """Recorded demos (successes of every rollout store) -> scored -> k per task by the scheme.
+    Without the selector every success is kept."""
+    from seil_core.store import TrajectoryStore, atomic_output, concat, write_subset
+
+    stores = [TrajectoryStore.open(a.path) for _, a in sorted(rollouts.items())]
+    work = Path(out).parent / f".{Path(out).name}.work"
+    work.mkdir(parents=True, exist_ok=True)
+    rd = concat(stores, work / "recorded.zarr") if len(stores) > 1 else stores[0]
+    if selector is None:
+        keep = [i for i, m in enumerate(rd.metas()) if m.success]
+        store = write_subset(rd, keep, out)
+    else:
+        from seil_core.selection import select
+        from seil_core.selector import score
+
+        scored = score(selector.path, rd.path, work / "scored.zarr")
+        store = select(scored.path if hasattr(scored, "path") else scored, out, k=cfg.k,
+                       scheme=cfg.scheme, seed=cfg.seed + round)
+    shutil.rmtree(work, ignore_errors=True)
+    return {"selected": len(store)}
+
+
+def merge_body(cfg: RunConfig, out: str, pool: Artifact, selected: Artifact) -> dict:
+    from seil_core.pool import merge
+
+    store = merge(pool.path, selected.path, out)
+    return {"episodes": len(store)}
+
+
+def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int) -> dict:
+    from envs.eaug import EAug
+    from seil_core.evaluate import evaluate
+
+    views = {"official": None}
+    if cfg.eval_eaug_magnitude > 0:
+        views["perturbed"] = EAug(magnitude=cfg.eval_eaug_magnitude)
+    result = {}
+    for view, eaug in views.items():
+        result[view] = evaluate(_checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
+                                episodes=cfg.eval_episodes, eaug=eaug, workers=_half_workers(cfg),
+                                seed=cfg.seed, horizon=cfg.horizon)
+    tmp = Path(out).with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(out)
+    return {"success_rate": result["official"]["mean_success_rate"]}
+
+
+def _checkpoint(policy: Artifact) -> str:
+    return policy.info.get("checkpoint") or str(Path(policy.path) / "checkpoint-latest.pt")
+
+
+def _half_workers(cfg: RunConfig) -> int:
+    # Base and EMA stages run side by side, each with its own worker processes.
+    return max(1, cfg.workers // 2) if cfg.maug else cfg.workers
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    kind: Kind
+    body: Callable[..., dict]
+    modules: tuple[str, ...]              # whose source is the stage's code (its cache key)
+    fields: tuple[str, ...]               # the RunConfig fields it uses (its cache key)
+
+
+_EAUG = ("eaug", "eaug_magnitude")
+STAGES = {s.name: s for s in [
+    Stage("expert-demos", "store", demos_body, ("envs.demos", "envs.experts", "envs.libero_env", "envs.eaug"),
+          ("suite", "tasks", "shots", "demos", "obs", "seed")),
+    Stage("train-policy", "checkpoint", train_body,
+          ("seil_core.train", "seil_core.policy", "seil_core.policy_config", "seil_core.ema", "seil_core.normalize"),
+          ("preset", "train_steps", "seed", "obs", "ema_decay")),
+    Stage("record", "store", record_body, ("seil_core.rollout", "seil_core.policy", "envs.libero_env", "envs.eaug"),
+          ("suite", "tasks", "rollouts_per_model", *_EAUG, "seed", "horizon")),
+    Stage("train-selector", "selector", selector_body, ("seil_core.selector",),
+          ("selector_variant", "selector_epochs", "seed")),
+    Stage("select", "store", select_body, ("seil_core.selector", "seil_core.selection"),
+          ("use_selector", "k", "scheme", "seed")),
+    Stage("merge-pool", "store", merge_body, ("seil_core.pool",), ()),
+    Stage("evaluate", "json", eval_body, ("seil_core.evaluate", "seil_core.policy", "envs.libero_env"),
+          ("suite", "tasks", "eval_episodes", "eval_eaug_magnitude", "seed", "horizon")),
+]}
+
+
+@task(cache_policy=StageKeyPolicy(), persist_result=True)
+def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict, inputs: dict[str, Artifact | None]) -> Artifact:
+    """One stage run. Prefect caches it on `key`; the body re-checks the output artifact first, so a
+    stage whose artifact survived a crash is not recomputed even without Prefect's record."""
+    stage = STAGES[stage_name]
+    done = valid_output(out, key)
+    if done is not None:
+        return done
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    started, t0 = time.time(), time.perf_counter()
+    info = stage.body(cfg, out, **params, **inputs)
+    artifact = make_artifact(stage.kind, out, started, time.perf_counter() - t0, **info)
+    write_manifest(artifact, key)
+    return artifact
+
+
+def run_stage(stage_name: str, cfg: RunConfig, out: str | Path, *, label: str, params: dict | None = None,
+              inputs: dict[str, Artifact | None] | None = None, result_storage: Path | None = None) -> PrefectFuture:
+    """Submit one stage; returns its future (state name `Cached` when it was not recomputed)."""
+    stage = STAGES[stage_name]
+    params = params or {}
+    inputs = inputs or {}
+    config = {f: getattr(cfg, f) for f in stage.fields} | {"params": params}
+    key = stage_key(stage_name, stage.modules, config, inputs)
+    fresh = valid_output(out, key) is None
+    options: dict[str, Any] = {"name": stage_name, "task_run_name": label, "refresh_cache": fresh}
+    if result_storage is not None:
+        options["result_storage"] = result_storage
+    return stage_task.with_options(**options).submit(stage_name, key, cfg, str(out), params, inputs)
