@@ -1,0 +1,120 @@
+"""The artifact root: where every stage reads its inputs and writes its outputs.
+
+A root is a local folder (`artifacts/` by default) or any fsspec URL (`s3://bucket/seil`,
+`gs://...`, `memory://...`); the same code serves both, and trajectory stores under a URL go through
+zarr's fsspec-backed store. A run is reconstructed from its folder alone:
+
+    artifacts/
+    `-- runs/<name>/                      one evolution run
+        |-- config.yaml                   the run's config as given
+        |-- expert.zarr                   the few-shot expert demos (a trajectory store)
+        |-- selector/                     the trajectory selector, trained once on the expert demos
+        |-- round-000/                    round k, zero-padded: round-000, round-001, ...
+        |   |-- policy/                   pi_k and its EMA copy, trained on the pool
+        |   |-- rollouts-base.zarr        recorded rollouts of the base model (with E_aug)
+        |   |-- rollouts-ema.zarr         recorded rollouts of the EMA model
+        |   |-- scored.zarr               the recorded demonstrations (successes) with confidences
+        |   |-- selected.zarr             what the selection scheme kept this round
+        |   |-- pool.zarr                 expert demos + everything selected so far
+        |   `-- eval.json                 success rates of base and EMA, per task and mean
+        `-- round-001/ ...
+
+Every `.zarr` is a `seil_core.store.TrajectoryStore`; a finished one carries a content fingerprint,
+which is how a later stage checks that an input is exactly the one it expects.
+"""
+from __future__ import annotations
+
+import functools
+import re
+from pathlib import Path
+from typing import Literal
+
+import fsspec
+
+from seil_core.store import StoreError, TrajectoryStore, _is_local, _local
+
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+class ArtifactRoot:
+    """A local folder or an fsspec URL under which runs live (layout in the module docstring)."""
+
+    def __init__(self, url: str | Path = "artifacts", storage_options: dict | None = None):
+        self.url = str(_local(url)) if _is_local(url) else str(url).rstrip("/")
+        self.storage_options = storage_options
+
+    def __repr__(self) -> str:
+        return f"ArtifactRoot({self.url!r})"
+
+    @functools.cached_property
+    def fs(self) -> fsspec.AbstractFileSystem:
+        """The root's filesystem (made on first use: s3:// needs s3fs installed only once it is used)."""
+        return fsspec.core.url_to_fs(self.url, **(self.storage_options or {}))[0]
+
+    @property
+    def is_local(self) -> bool:
+        return _is_local(self.url)
+
+    def path(self, *parts: str) -> str:
+        """`parts` joined under the root: a local path, or a URL for a remote root. The first part may
+        be a path this root gave out (from run_dir, round_dir, path)."""
+        if parts and str(parts[0]).startswith(self.url + "/"):
+            parts = (str(parts[0])[len(self.url) + 1 :], *parts[1:])
+        segments = []
+        for part in parts:
+            for seg in str(part).split("/"):
+                if seg in ("", ".", ".."):
+                    raise StoreError(f"{self.url}: bad path component {part!r} in {parts}")
+                segments.append(seg)
+        if self.is_local:
+            return str(Path(self.url, *segments))
+        return "/".join([self.url, *segments])
+
+    def run_dir(self, name: str) -> str:
+        if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+            raise StoreError(f"{self.url}: run name {name!r} must be letters, digits, '_', '.', '-'")
+        return self.path("runs", name)
+
+    def round_dir(self, name: str, k: int) -> str:
+        """runs/<name>/round-<k>/, k zero-padded to three digits."""
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise StoreError(f"{self.url}: round must be an integer >= 0, got {k!r}")
+        self.run_dir(name)
+        return self.path("runs", name, f"round-{k:03d}")
+
+    def exists(self, *parts: str) -> bool:
+        return self.fs.exists(self._fs_path(*parts))
+
+    def makedirs(self, *parts: str) -> str:
+        """Create the folder `parts` (a no-op on object stores, which have none) and return its path."""
+        self.fs.makedirs(self._fs_path(*parts), exist_ok=True)
+        return self.path(*parts)
+
+    def runs(self) -> list[str]:
+        """Names of the runs under this root."""
+        root = self._fs_path("runs")
+        if not self.fs.exists(root):
+            return []
+        return sorted(p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(root, detail=False))
+
+    def rounds(self, name: str) -> list[int]:
+        """The round numbers that have a folder in run `name`."""
+        self.run_dir(name)
+        fs_run = self._fs_path("runs", name)
+        if not self.fs.exists(fs_run):
+            return []
+        names = (p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(fs_run, detail=False))
+        return sorted(int(n[6:]) for n in names if re.fullmatch(r"round-\d{3,}", n))
+
+    def store(self, *parts: str, mode: Literal["r", "a"] = "r") -> TrajectoryStore:
+        """Open the trajectory store at `parts` under the root."""
+        return TrajectoryStore.open(self.path(*parts), mode, storage_options=self.storage_options)
+
+    def create_store(self, *parts: str, overwrite: bool = False,
+                     first_frame_shape: tuple[int, int] | None = None) -> TrajectoryStore:
+        """Create an empty trajectory store at `parts` under the root."""
+        return TrajectoryStore.create(self.path(*parts), overwrite=overwrite, storage_options=self.storage_options,
+                                      first_frame_shape=first_frame_shape)
+
+    def _fs_path(self, *parts: str) -> str:
+        return fsspec.core.url_to_fs(self.path(*parts), **(self.storage_options or {}))[1]

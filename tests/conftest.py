@@ -1,0 +1,38 @@
+"""Shared test helpers: small deterministic episodes (the content is a function of the index).
+
+Plain functions, no pytest import: the kill test's child process imports this module too."""
+from __future__ import annotations
+
+import numpy as np
+
+from seil_core.store import Episode, EpisodeMeta
+
+
+def make_episode(i: int, *, T: int | None = None, img: int = 16, frame: bool = True) -> Episode:
+    """Episode `i`: same index, same arrays and metadata, every time (also in another process)."""
+    rng = np.random.default_rng(i)
+    T = T if T is not None else 5 + (i * 7) % 41
+    data = {
+        "action": rng.uniform(-1, 1, (T, 7)).astype(np.float32),
+        "joint_states": rng.normal(size=(T, 7)).astype(np.float32),
+        "agentview_rgb": rng.integers(0, 256, (T, img, img, 3), dtype=np.uint8),
+    }
+    meta = EpisodeMeta(task_index=i % 3, task_name=f"task-{i % 3}", instruction=f"do task {i % 3}",
+                       source=("expert", "base", "ema")[i % 3], round=i % 2, init_state_index=i % 5, seed=i,
+                       success=i % 4 != 0, failure_reason="" if i % 4 else "timeout",
+                       eaug_offsets={"bowl": [0.01 * (i % 3), -0.02]}, extra={"i": i})
+    return Episode(data=data, meta=meta, first_frame=data["agentview_rgb"][0].copy() if frame else None)
+
+
+def assert_same_episode(got: Episode, want: Episode) -> None:
+    assert sorted(got.data) == sorted(want.data)
+    for k in want.data:
+        np.testing.assert_array_equal(got.data[k], want.data[k], err_msg=k)
+        assert got.data[k].dtype == want.data[k].dtype
+    if want.first_frame is None:
+        assert got.first_frame is None
+    else:
+        np.testing.assert_array_equal(got.first_frame, want.first_frame)
+    skip = {"length", "provenance", "confidence"}
+    assert got.meta.model_dump(exclude=skip) == want.meta.model_dump(exclude=skip)
+    assert got.meta.length == len(want.data["action"])
