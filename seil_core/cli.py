@@ -48,6 +48,27 @@ def _inspect(path: str, as_json: bool) -> None:
 def register(app: typer.Typer) -> None:
     """Add this layer's commands to `app`."""
 
+    # ---- policy training (seil_core/train.py)
+    @app.command("train")
+    def train_cmd(
+        pool: str = typer.Option(..., "--pool", help="Trajectory store to train on (its successful episodes)."),
+        out: str = typer.Option(..., "--out", help="Folder for checkpoint-latest.pt and checkpoint-<step>.pt."),
+        preset: str = typer.Option("cpu", "--preset", help="Policy config preset: cpu or paper (BAKU)."),
+        steps: Optional[int] = typer.Option(None, "--steps", help="Optimizer steps (default: the preset's)."),
+        seed: int = typer.Option(0, "--seed", help="Seed for initialisation, batches and dropout."),
+        resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/checkpoint-latest.pt."),
+    ) -> None:
+        """Train the BAKU policy and its EMA copy on a pool; prints the final checkpoint."""
+        from seil_core.policy import PolicyError
+        from seil_core.train import train
+
+        try:
+            ckpt = train(pool, out, preset=preset, steps=steps, seed=seed, resume=resume)
+        except PolicyError as err:
+            typer.echo(f"error: {' '.join(str(err).split())}", err=True)
+            raise typer.Exit(2)
+        typer.echo(str(ckpt))
+
     @app.command("inspect")
     def inspect(
         path: str = typer.Argument(..., help="Trajectory store: a local path or an fsspec URL."),

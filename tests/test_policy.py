@@ -1,0 +1,230 @@
+"""The policy network, its config, the EMA, normalisation and the inference runner (no training)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from seil_core.ema import EMA
+from seil_core.normalize import Normalizer
+from seil_core.policy import (BakuPolicy, PolicyError, PolicyRunner, TemporalAggregator, load_policy,
+                              resize_images)
+from seil_core.policy_config import PolicyConfig
+
+TINY = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, image_channels=8,
+            image_size=32, lang_encoder="learned")
+DIMS = {"joint_states": 7, "gripper_states": 2, "ee_states": 6, "object_states": 16}
+
+
+def test_presets():
+    paper = PolicyConfig.preset("paper")
+    assert (paper.obs_mode, paper.image_size, paper.image_keys) == ("rgb", 128, ("agentview_rgb", "eye_in_hand_rgb"))
+    assert (paper.n_layer, paper.n_head, paper.n_embd, paper.dropout, paper.chunk) == (8, 4, 256, 0.1, 10)
+    assert (paper.batch_size, paper.lr, paper.weight_decay, paper.ema_decay, paper.history) == (64, 1e-4, 1e-4, 0.999, 1)
+    assert (paper.repr_dim, paper.lang_dim, paper.lang_hidden, paper.temporal_k) == (512, 384, 512, 0.01)
+    cpu = PolicyConfig.preset("cpu")
+    assert cpu.obs_mode == "state" and cpu.obs_keys == ("joint_states", "gripper_states", "ee_states", "object_states")
+    assert PolicyConfig.preset("cpu", obs_mode="rgb").obs_keys == ("agentview_rgb", "eye_in_hand_rgb",
+                                                                  "joint_states", "gripper_states")
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(dropout=1.5), "dropout must be in \\[0, 1\\), got 1.5"),
+    (dict(n_embd=30, n_head=4), "n_embd \\(30\\) must be divisible by n_head \\(4\\)"),
+    (dict(image_size=100), "multiple of 8.*got 100"),
+    (dict(chunk=0), "chunk must be >= 1, got 0"),
+    (dict(ema_decay=1.0), "ema_decay must be in \\[0, 1\\), got 1.0"),
+    (dict(lr=0), "lr must be > 0, got 0"),
+    (dict(obs_mode="depth"), "depth"),
+    (dict(learning_rate=1e-3), "learning_rate"),
+])
+def test_config_errors_name_the_value(bad, match):
+    with pytest.raises(ValueError, match=match):
+        PolicyConfig.preset("cpu", **bad)
+
+
+def test_unknown_preset():
+    with pytest.raises(ValueError, match="unknown preset 'gpu'; valid presets: paper, cpu"):
+        PolicyConfig.preset("gpu")
+
+
+def _obs(cfg: PolicyConfig, B: int, h: int, gen: torch.Generator) -> dict[str, torch.Tensor]:
+    obs = {}
+    for k in cfg.obs_keys:
+        if k in cfg.image_keys:
+            obs[k] = torch.randint(0, 256, (B, h, cfg.image_size, cfg.image_size, 3), dtype=torch.uint8, generator=gen)
+        else:
+            obs[k] = torch.randn(B, h, DIMS[k], generator=gen)
+    return obs
+
+
+@pytest.mark.parametrize("obs_mode", ["state", "rgb"])
+def test_forward_shapes_and_causality(obs_mode):
+    cfg = PolicyConfig.preset("cpu", **TINY, obs_mode=obs_mode, history=3, dropout=0.0)
+    torch.manual_seed(0)
+    model = BakuPolicy(cfg, n_tasks=3, lowdim_dims=DIMS).eval()
+    gen = torch.Generator().manual_seed(0)
+    obs = _obs(cfg, 2, 3, gen)
+    task = torch.tensor([0, 2])
+    out = model(obs, task)
+    assert out.shape == (2, 3, cfg.chunk, 7)
+    assert out.abs().max() <= 1  # tanh head
+    # frame j's chunk sees frames <= j only: changing the last frame leaves frames 0, 1 as they were
+    changed = {k: v.clone() for k, v in obs.items()}
+    for v in changed.values():
+        v[:, -1] = v[:, -1].flip(0) if v.dtype == torch.uint8 else v[:, -1] + 1
+    out2 = model(changed, task)
+    torch.testing.assert_close(out2[:, :2], out[:, :2])
+    assert not torch.allclose(out2[:, 2], out[:, 2])
+    # the task conditions the output
+    assert not torch.allclose(model(obs, torch.tensor([1, 1])), model(obs, torch.tensor([2, 2])))
+
+
+def test_sentence_embeddings_are_a_frozen_buffer():
+    cfg = PolicyConfig.preset("cpu", **{**TINY, "lang_encoder": "minilm"})
+    emb = torch.randn(2, cfg.lang_dim)
+    model = BakuPolicy(cfg, 2, DIMS, task_embeddings=emb)
+    assert "task_embedding" in dict(model.named_buffers())
+    assert "task_embedding" not in dict(model.named_parameters())
+    with pytest.raises(PolicyError, match="task embeddings have shape"):
+        BakuPolicy(cfg, 3, DIMS, task_embeddings=emb)
+
+
+def test_aggregation_math():
+    """ACT's weights on a hand-made sequence of chunks: exp(-k i), i = 0 for the oldest prediction."""
+    k, chunk = 0.5, 3
+    agg = TemporalAggregator(chunk, k)
+    chunks = [np.full((chunk, 1), 10.0 * t) + np.arange(chunk)[:, None] for t in range(5)]  # chunk t, offset i: 10t + i
+    got = [agg.step(c)[0] for c in chunks]
+    w = np.exp(-k * np.arange(3))
+    assert got[0] == pytest.approx(0.0)  # only chunk 0, offset 0
+    assert got[1] == pytest.approx((w[0] * 1 + w[1] * 10) / w[:2].sum())  # chunk 0 offset 1 (oldest), chunk 1 offset 0
+    assert got[2] == pytest.approx((w[0] * 2 + w[1] * 11 + w[2] * 20) / w.sum())
+    assert got[4] == pytest.approx((w[0] * 22 + w[1] * 31 + w[2] * 40) / w.sum())  # chunk 1 has run out
+    agg.reset()
+    assert agg.step(chunks[3])[0] == pytest.approx(30.0)
+
+
+class _Scripted(nn.Module):
+    """A stand-in model whose n-th call returns chunk n: action value 100 n + offset."""
+
+    def __init__(self, chunk: int):
+        super().__init__()
+        self.chunk, self.calls = chunk, 0
+
+    def forward(self, obs, task):
+        h = next(iter(obs.values())).shape[1]
+        c = 100.0 * self.calls + torch.arange(self.chunk, dtype=torch.float32)
+        self.calls += 1
+        return c[None, None, :, None].expand(1, h, self.chunk, 7)
+
+
+def _runner(execution: str, chunk: int = 4) -> PolicyRunner:
+    cfg = PolicyConfig.preset("cpu", **TINY, chunk=chunk, temporal_k=0.01)
+    return PolicyRunner(_Scripted(chunk), cfg, Normalizer({}, {}), task_indices=[3, 5], task_names=["a", "b"],
+                        instructions=["do a", "do b"], suite="libero_object",
+                        obs_shapes={k: (DIMS[k],) for k in cfg.obs_keys}, execution=execution)
+
+
+def _step_obs():
+    return {k: np.zeros(DIMS[k], np.float32) for k in DIMS}
+
+
+def test_execution_modes():
+    chunked = _runner("chunk")
+    chunked.reset("b")
+    got = [chunked.act(_step_obs())[0] for _ in range(6)]
+    assert got == [0, 1, 2, 3, 100, 101] and chunked.model.calls == 2
+    first = _runner("first")
+    first.reset(5)
+    assert [first.act(_step_obs())[0] for _ in range(3)] == [0, 100, 200]
+    agg = _runner("aggregate")
+    agg.reset(3)
+    a0, a1 = agg.act(_step_obs()), agg.act(_step_obs())
+    w = np.exp(-0.01 * np.arange(2))
+    assert a0.shape == (7,) and a0[0] == 0
+    assert a1[0] == pytest.approx((w[0] * 1 + w[1] * 100) / w.sum())
+    with pytest.raises(ValueError, match="execution must be one of aggregate, chunk, first; got 'all'"):
+        agg.execution = "all"
+
+
+def test_runner_errors():
+    r = _runner("aggregate")
+    with pytest.raises(PolicyError, match="call reset"):
+        r.act(_step_obs())
+    with pytest.raises(PolicyError, match="task 'c' is not one this policy was trained on.*3: a, 5: b"):
+        r.reset("c")
+    with pytest.raises(PolicyError, match="task 0 is not one"):
+        r.reset(0)
+    r.reset("a")
+    obs = _step_obs()
+    del obs["object_states"]
+    with pytest.raises(PolicyError, match="no key 'object_states'"):
+        r.act(obs)
+    with pytest.raises(PolicyError, match="'joint_states' has shape \\(8,\\); the policy was trained on \\(7,\\)"):
+        r.act({**_step_obs(), "joint_states": np.zeros(8, np.float32)})
+
+
+def test_ema_formula_and_state():
+    torch.manual_seed(0)
+    model = nn.Sequential(nn.Linear(3, 4), nn.BatchNorm1d(4))
+    ema = EMA(model, tau=0.9)
+    before = [p.detach().clone() for p in ema.model.parameters()]
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(1.0)
+    model.train()(torch.randn(8, 3))  # moves the BatchNorm running stats (buffers)
+    ema.update(model)
+    for b, e, p in zip(before, ema.model.parameters(), model.parameters()):
+        torch.testing.assert_close(e, 0.9 * b + 0.1 * p, rtol=0, atol=1e-6)
+        assert not e.requires_grad
+    for e, b in zip(ema.model.buffers(), model.buffers()):
+        assert torch.equal(e, b)
+    other = EMA(model, tau=0.5)
+    other.load_state_dict(ema.state_dict())
+    assert other.tau == 0.9
+    assert all(torch.equal(a, b) for a, b in zip(other.model.state_dict().values(), ema.model.state_dict().values()))
+    with pytest.raises(ValueError, match="tau must be in \\[0, 1\\), got 1.5"):
+        EMA(model, 1.5)
+
+
+def test_normalizer():
+    rng = np.random.default_rng(0)
+    action = rng.uniform(-0.5, 0.8, (50, 7)).astype(np.float32)
+    action[:, 3] = 0.2  # constant dim
+    obs = rng.normal(3, 2, (50, 4)).astype(np.float32)
+    obs[:, 1] = 5.0
+    n = Normalizer.fit({"action": action, "x": obs}, action_norm="minmax", obs_norm="standard")
+    a = n.normalize("action", action)
+    assert a[:, [0, 1, 2, 4, 5, 6]].min() == pytest.approx(-1, abs=1e-5)
+    assert a[:, [0, 1, 2, 4, 5, 6]].max() == pytest.approx(1, abs=1e-5)
+    assert np.allclose(a[:, 3], 0)
+    np.testing.assert_allclose(n.unnormalize("action", a), action, atol=1e-6)
+    x = n.normalize("x", obs)
+    assert np.allclose(x[:, 1], 0) and abs(x[:, 0].mean()) < 1e-5
+    assert Normalizer.from_state_dict(n.state_dict()).normalize("x", obs) == pytest.approx(x)
+    ident = Normalizer.fit({"action": action, "x": obs}, action_norm="none", obs_norm="none")
+    assert np.array_equal(ident.normalize("action", action), action) and np.array_equal(ident.normalize("x", obs), obs)
+
+
+def test_resize_images():
+    img = np.zeros((2, 64, 64, 3), np.uint8)
+    img[:, :32] = 200
+    out = resize_images(img, 32)
+    assert out.shape == (2, 32, 32, 3) and out.dtype == np.uint8
+    assert out[:, :16].min() == 200 and out[:, 16:].max() == 0
+    assert resize_images(out, 32) is out
+
+
+def test_load_policy_bad_files(tmp_path):
+    with pytest.raises(PolicyError, match="no such checkpoint file"):
+        load_policy(tmp_path / "missing.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_text("not a checkpoint")
+    with pytest.raises(PolicyError, match="not a readable torch checkpoint"):
+        load_policy(junk)
+    other = tmp_path / "other.pt"
+    torch.save({"format": "seil-selector", "model": {}}, other)
+    with pytest.raises(PolicyError, match="not a SEIL policy checkpoint \\(format 'seil-selector'"):
+        load_policy(other)

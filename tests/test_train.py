@@ -1,0 +1,170 @@
+"""Training: checkpoints, exact resume, both observation modes, bad input, the `seil train` command."""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+import torch
+from _pools import make_pool
+from typer.testing import CliRunner
+
+from seil_core.policy import PolicyError, load_policy, read_checkpoint
+from seil_core.store import TrajectoryStore
+from seil_core.train import train
+
+TINY = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, image_channels=8,
+            image_size=32, batch_size=8, lang_encoder="learned", checkpoint_every=10, log_every=5)
+
+
+@pytest.fixture(scope="module")
+def state_pool(tmp_path_factory):
+    return make_pool(tmp_path_factory.mktemp("pools") / "state.zarr")
+
+
+def _digest(path) -> str:
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def _assert_same_tensors(a, b, where=""):
+    if isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            _assert_same_tensors(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same_tensors(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where
+
+
+def test_resume_is_exact(state_pool, tmp_path):
+    """40 steps straight == 20 steps, then a resumed run to 40 (model, EMA, optimizer, RNG)."""
+    straight = train(state_pool, tmp_path / "a", steps=40, overrides=TINY, progress=False)
+    assert straight.name == "checkpoint-40.pt"
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
+        "checkpoint-10.pt", "checkpoint-20.pt", "checkpoint-30.pt", "checkpoint-40.pt", "checkpoint-latest.pt"]
+    half = train(state_pool, tmp_path / "b", steps=20, overrides=TINY, progress=False)
+    assert half.name == "checkpoint-20.pt"
+    resumed = train(state_pool, tmp_path / "b", steps=40, overrides=TINY, progress=False)
+    a, b = read_checkpoint(straight), read_checkpoint(resumed)
+    assert a["step"] == b["step"] == 40
+    for key in ("model", "ema", "optimizer", "rng", "losses", "normalizer", "tasks"):
+        _assert_same_tensors(a[key], b[key], key)
+    # EMA moved away from the base weights, and a finished run returns at once
+    assert not torch.equal(a["ema"]["model"]["head.0.weight"], a["model"]["head.0.weight"])
+    assert train(state_pool, tmp_path / "b", steps=40, overrides=TINY, progress=False) == resumed
+    # starting over (same pool, same config) reproduces the straight run too
+    again = train(state_pool, tmp_path / "b", steps=40, overrides=TINY, progress=False, resume=False)
+    _assert_same_tensors(read_checkpoint(again)["model"], a["model"], "model")
+
+
+def test_checkpoint_contents_and_policy(state_pool, tmp_path):
+    ckpt_path = train(state_pool, tmp_path / "run", steps=60, overrides={**TINY, "lr": 3e-3}, progress=False)
+    ckpt = read_checkpoint(ckpt_path)
+    store = TrajectoryStore.open(state_pool)
+    assert ckpt["pool"] == {"fingerprint": store.fingerprint, "episodes": len(store), "steps": store.n_steps}
+    assert ckpt["config"]["lang_encoder"] == "learned" and ckpt["seed"] == 0
+    assert ckpt["tasks"]["names"] == ["task_0", "task_1"] and ckpt["tasks"]["indices"] == [0, 1]
+    assert ckpt["tasks"]["embeddings"].shape == (2, 16)
+    assert ckpt["obs_shapes"]["object_states"] == [16] and ckpt["suite"] == "libero_object"
+    assert ckpt["losses"][-1][1] < ckpt["losses"][0][1]  # it learns
+    for ema in (False, True):
+        runner = load_policy(ckpt_path, ema=ema)
+        assert (runner.obs_mode, runner.suite, runner.task_names) == ("state", "libero_object", ["task_0", "task_1"])
+        assert runner.instructions[0].startswith("pick up the soup")
+        ep = store.episode(0)
+        runner.reset("task_0")
+        actions = np.stack([runner.act({k: v[t] for k, v in ep.data.items()}) for t in range(5)])
+        assert actions.shape == (5, 7) and np.isfinite(actions).all() and np.abs(actions).max() <= 1 + 1e-6
+    with pytest.raises(PolicyError, match="a state-mode policy, but rgb observations"):
+        load_policy(ckpt_path, obs_mode="rgb")
+
+
+def test_rgb_training(tmp_path):
+    pool = make_pool(tmp_path / "rgb.zarr", obs="rgb", img=64, T=12)  # 64 px pool, 32 px policy: resized
+    ckpt_path = train(pool, tmp_path / "run", steps=4, overrides={**TINY, "obs_mode": "rgb", "history": 2},
+                      progress=False)
+    runner = load_policy(ckpt_path, ema=True)
+    assert runner.obs_mode == "rgb" and runner.config.history == 2
+    ep = TrajectoryStore.open(pool).episode(0)
+    runner.reset(1)
+    for t in range(3):
+        assert runner.act({k: v[t] for k, v in ep.data.items()}).shape == (7,)
+
+
+def test_bad_pools(tmp_path, state_pool):
+    empty = TrajectoryStore.create(tmp_path / "empty.zarr")
+    empty.finalize()
+    with pytest.raises(PolicyError, match="the pool is empty"):
+        train(empty.path, tmp_path / "o1", steps=2, overrides=TINY, progress=False)
+    failed = make_pool(tmp_path / "failed.zarr", success=False)
+    with pytest.raises(PolicyError, match="none of its 4 episodes succeeded"):
+        train(failed, tmp_path / "o2", steps=2, overrides=TINY, progress=False)
+    with pytest.raises(PolicyError, match="the pool has no 'agentview_rgb', 'eye_in_hand_rgb'.*rgb-mode policy"):
+        train(state_pool, tmp_path / "o3", steps=2, overrides={**TINY, "obs_mode": "rgb"}, progress=False)
+    with pytest.raises(PolicyError, match="no such store"):
+        train(tmp_path / "missing.zarr", tmp_path / "o4", steps=2, overrides=TINY, progress=False)
+    with pytest.raises(PolicyError, match="n_embd \\(31\\) must be divisible"):
+        train(state_pool, tmp_path / "o5", steps=2, overrides={**TINY, "n_embd": 31}, progress=False)
+    assert not any((tmp_path / f"o{i}").exists() for i in range(1, 6))
+
+
+def test_out_dir_of_another_run_is_not_overwritten(tmp_path, state_pool):
+    out = tmp_path / "run"
+    train(state_pool, out, steps=10, overrides=TINY, progress=False)
+    before = {p.name: _digest(p) for p in out.iterdir()}
+    other_pool = make_pool(tmp_path / "other.zarr", tasks=3)
+    for resume in (True, False):
+        with pytest.raises(PolicyError, match="holds a checkpoint of another config \\(n_layer: checkpoint 1, this run 2"):
+            train(state_pool, out, steps=20, overrides={**TINY, "n_layer": 2}, progress=False, resume=resume)
+        with pytest.raises(PolicyError, match="holds a checkpoint of another config \\(obs_mode"):
+            train(state_pool, out, steps=20, overrides={**TINY, "obs_mode": "rgb"}, progress=False, resume=resume)
+        with pytest.raises(PolicyError, match="holds a checkpoint of another pool \\(episodes: checkpoint 4, this run 6"):
+            train(other_pool, out, steps=20, overrides=TINY, progress=False, resume=resume)
+    with pytest.raises(PolicyError, match="already trained 10 steps, more than the 5"):
+        train(state_pool, out, steps=5, overrides=TINY, progress=False)
+    with pytest.raises(PolicyError, match="trained with seed 0, this run asks for 1"):
+        train(state_pool, out, steps=20, overrides=TINY, progress=False, seed=1)
+    assert {p.name: _digest(p) for p in out.iterdir()} == before
+    (out / "checkpoint-latest.pt").write_text("garbage")
+    with pytest.raises(PolicyError, match="checkpoint-latest.pt: not a readable torch checkpoint"):
+        train(state_pool, out, steps=20, overrides=TINY, progress=False)
+
+
+def test_load_rejects_weights_of_another_architecture(tmp_path, state_pool):
+    ckpt_path = train(state_pool, tmp_path / "run", steps=2, overrides=TINY, progress=False)
+    ckpt = torch.load(ckpt_path, weights_only=True)
+    ckpt["config"]["n_layer"] = 2
+    bad = tmp_path / "bad.pt"
+    torch.save(ckpt, bad)
+    with pytest.raises(PolicyError, match="weights do not fit the architecture its config describes"):
+        load_policy(bad)
+
+
+def test_cli(tmp_path, state_pool, monkeypatch):
+    from flows.cli import app
+
+    import seil_core.train as train_module
+
+    calls, real_train = {}, train_module.train
+
+    def fake_train(pool, out, **kw):  # the CLI's arguments, with a tiny model
+        calls.update(pool=pool, out=out, **kw)
+        return real_train(pool, out, **{**kw, "overrides": TINY, "progress": False})
+
+    monkeypatch.setattr(train_module, "train", fake_train)
+    runner = CliRunner()
+    res = runner.invoke(app, ["train", "--pool", state_pool, "--out", str(tmp_path / "run"), "--steps", "3",
+                              "--seed", "2", "--no-resume"])
+    assert res.exit_code == 0, res.output
+    assert "checkpoint-3.pt" in res.output
+    assert calls["preset"] == "cpu" and calls["steps"] == 3 and calls["seed"] == 2 and calls["resume"] is False
+    res = runner.invoke(app, ["train", "--pool", str(tmp_path / "nope.zarr"), "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2
+    assert res.output.strip().count("\n") == 0 and res.output.startswith("error: ") and "no such store" in res.output
+    res = runner.invoke(app, ["train", "--pool", state_pool, "--out", str(tmp_path / "x"), "--preset", "gpu"])
+    assert res.exit_code == 2 and "unknown preset 'gpu'" in res.output
