@@ -48,6 +48,106 @@ def _inspect(path: str, as_json: bool) -> None:
 def register(app: typer.Typer) -> None:
     """Add this layer's commands to `app`."""
 
+    # ---- selector, selection, pool (seil_core/selector.py, selection.py, pool.py)
+    selector_app = typer.Typer(help="The trajectory selector: train it on expert demos, score rollouts.",
+                               no_args_is_help=True)
+    pool_app = typer.Typer(help="The pool the policy trains on: expert demos + selected rollouts.",
+                           no_args_is_help=True)
+    app.add_typer(selector_app, name="selector")
+    app.add_typer(pool_app, name="pool")
+
+    def _one_line(err: Exception) -> None:
+        typer.echo(f"error: {' '.join(str(err).split())}", err=True)
+        raise typer.Exit(2)
+
+    @selector_app.command("train")
+    def selector_train(
+        demos: str = typer.Option(..., "--demos", help="Expert demos store (task labels from its metadata)."),
+        out: str = typer.Option(..., "--out", help="Selector folder to write (replaced if it exists)."),
+        variant: str = typer.Option("image", help="image (first frame + actions) or sequence (actions only)."),
+        epochs: int = typer.Option(80, help="Training epochs (paper: 80)."),
+        val: str | None = typer.Option(None, "--val", help="Store of other expert demos to report accuracy on."),
+        holdout: int = typer.Option(0, help="Without --val: demos per task held out of training for validation."),
+        image_size: int = typer.Option(128, help="First frames are resized to this size (px)."),
+        pretrained: str | None = typer.Option(None, help="Local torchvision resnet18 state_dict for the image encoder."),
+        seed: int = typer.Option(0, help="Seed for initialisation, batch order and augmentation."),
+    ) -> None:
+        """Train the trajectory selector on expert demos (cross-entropy on their task labels)."""
+        import pydantic
+
+        from seil_core.selector import SelectorConfig, SelectorError, describe, train_selector
+        from seil_core.store import StoreError
+
+        try:
+            config = SelectorConfig(variant=variant, epochs=epochs, holdout_per_task=holdout, image_size=image_size,
+                                    pretrained_path=pretrained, seed=seed)
+            d = describe(train_selector(demos, out, config, val_path=val,
+                                        progress=lambda msg: typer.echo(msg, err=True)))
+        except (pydantic.ValidationError, SelectorError, StoreError) as err:
+            _one_line(err)
+        val_text = (f", val accuracy {100 * d['val_accuracy']:.1f}% on {d['val_episodes']} demos ({d['val_source']})"
+                    if d["val_accuracy"] is not None else ", no validation data")
+        typer.echo(f"{out}: {variant} selector over {len(d['task_names'])} tasks, {d['demos']['episodes']} demos, "
+                   f"{d['train_seconds']:.0f} s; train accuracy {100 * d['train_accuracy']:.1f}%{val_text}")
+
+    @selector_app.command("score")
+    def selector_score(
+        selector: str = typer.Option(..., "--selector", help="Selector folder (from `seil selector train`)."),
+        rollouts: str = typer.Option(..., "--rollouts", help="Recorded rollouts store."),
+        out: str = typer.Option(..., "--out", help="Scored copy of the rollouts (replaced if it exists)."),
+    ) -> None:
+        """Set each rollout's confidence: the selector's probability of the rollout's own task."""
+        from seil_core.selector import SelectorError, score
+        from seil_core.store import StoreError
+
+        try:
+            store = score(selector, rollouts, out)
+        except (SelectorError, StoreError) as err:
+            _one_line(err)
+        conf = [m.confidence for m in store.metas()]
+        mean = f", mean confidence {sum(conf) / len(conf):.3f}" if conf else ""
+        typer.echo(f"{out}: scored {len(conf)} episodes{mean}")
+
+    @app.command("select")
+    def select_cmd(
+        scored: str = typer.Option(..., "--scored", help="Scored rollouts store (from `seil selector score`)."),
+        out: str = typer.Option(..., "--out", help="Store of the selected episodes (replaced if it exists)."),
+        k: int = typer.Option(15, "--k", help="Episodes selected per task (paper: 15); fewer successes: all."),
+        scheme: str = typer.Option("ascending", help="uniform, descending, ascending (paper) or mixed."),
+        seed: int = typer.Option(0, help="Seed for the uniform scheme."),
+    ) -> None:
+        """Select up to k recorded successes per task by confidence."""
+        from seil_core.selection import SelectionError, select
+        from seil_core.store import StoreError, TrajectoryStore
+
+        try:
+            store = select(scored, out, k=k, scheme=scheme, seed=seed)
+            src = TrajectoryStore.open(scored)
+        except (SelectionError, StoreError) as err:
+            _one_line(err)
+        picked = [m.task_index for m in store.metas()]
+        for t in sorted({m.task_index: m.task_name for m in src.metas()}.items()):
+            typer.echo(f"task {t[0]} {t[1]}: {picked.count(t[0])} of {len(src.select(task=t[0], success=True))} successes")
+        typer.echo(f"{out}: {len(store)} episodes selected ({scheme}, k={k})")
+
+    @pool_app.command("merge")
+    def pool_merge(
+        pool: str = typer.Option(..., "--pool", help="Current pool (round 0: the expert demos)."),
+        add: str = typer.Option(..., "--add", help="Selected episodes to add (from `seil select`)."),
+        out: str = typer.Option(..., "--out", help="Next pool (replaced if it exists)."),
+    ) -> None:
+        """Next pool = pool + the added episodes not already in it."""
+        from seil_core.pool import merge
+        from seil_core.store import StoreError, TrajectoryStore
+
+        try:
+            n_pool, n_add = len(TrajectoryStore.open(pool)), len(TrajectoryStore.open(add))
+            store = merge(pool, add, out)
+        except StoreError as err:
+            _one_line(err)
+        new = len(store) - n_pool
+        typer.echo(f"{out}: {n_pool} + {new} new ({n_add - new} already in the pool) = {len(store)} episodes")
+
     # ---- policy training (seil_core/train.py)
     @app.command("train")
     def train_cmd(

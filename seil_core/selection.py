@@ -1,0 +1,117 @@
+"""Selection: which recorded successes of a round enter the pool (seil-method.md, "Trajectory selector").
+
+Per task, from the recorded SUCCESSES only, a scheme picks k (default 15, the paper's); with fewer
+successes than k it takes them all. Schemes live in a registry keyed by name (as MimicGen's
+selection strategies do), so a new one is one decorated function:
+
+    uniform     k at random (seeded); needs no confidence
+    descending  highest confidence first
+    ascending   lowest confidence first: the trajectories least like the expert demos of their
+                task, i.e. the most novel ones (the paper's choice and our default)
+    mixed       half from each end; with odd k the extra one comes from the low end (ascending)
+
+Ties in confidence are broken by episode index, so every scheme is deterministic given its seed.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from seil_core.store import TrajectoryStore, write_subset
+
+DEFAULT_K = 15  # selected per task per round (paper)
+DEFAULT_SCHEME = "ascending"  # the paper's choice
+
+
+class SelectionError(Exception):
+    """Bad selection input (unknown scheme, k < 1, unscored episodes); the message says what to do."""
+
+
+# A scheme maps the confidences of one task's successes (NaN where unscored), k < len, and a seeded
+# generator to the positions it picks, in the order it ranks them.
+Scheme = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
+SCHEMES: dict[str, Scheme] = {}
+NEEDS_CONFIDENCE: set[str] = set()
+
+
+def register_scheme(name: str, *, needs_confidence: bool = True) -> Callable[[Scheme], Scheme]:
+    def add(fn: Scheme) -> Scheme:
+        if name in SCHEMES:
+            raise ValueError(f"selection scheme {name!r} is already registered")
+        SCHEMES[name] = fn
+        if needs_confidence:
+            NEEDS_CONFIDENCE.add(name)
+        return fn
+    return add
+
+
+def _by_confidence(confidence: np.ndarray) -> np.ndarray:
+    return np.argsort(confidence, kind="stable")  # lowest first, ties by position
+
+
+@register_scheme("uniform", needs_confidence=False)
+def uniform(confidence: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    return rng.choice(len(confidence), size=k, replace=False)
+
+
+@register_scheme("descending")
+def descending(confidence: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    return np.argsort(-confidence, kind="stable")[:k]
+
+
+@register_scheme("ascending")
+def ascending(confidence: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    return _by_confidence(confidence)[:k]
+
+
+@register_scheme("mixed")
+def mixed(confidence: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    order = _by_confidence(confidence)
+    n_low = k - k // 2  # odd k: one more from the low end
+    return np.concatenate([order[:n_low], order[::-1][: k // 2]])
+
+
+def check(scheme: str, k: int) -> None:
+    """Raise SelectionError for an unknown scheme or k < 1."""
+    if scheme not in SCHEMES:
+        raise SelectionError(f"unknown selection scheme {scheme!r}; valid: {', '.join(sorted(SCHEMES))}")
+    if k < 1:
+        raise SelectionError(f"k (episodes selected per task) must be >= 1, got {k}")
+
+
+def choose(store: TrajectoryStore, k: int = DEFAULT_K, scheme: str = DEFAULT_SCHEME, seed: int = 0) -> dict[int, list[int]]:
+    """Per task index: the store indices `scheme` selects among its successes, in the scheme's order."""
+    check(scheme, k)
+    metas = store.metas()
+    chosen = {}
+    for task in sorted({m.task_index for m in metas}):
+        successes = [i for i in store.select(task=task, success=True)]
+        conf = np.array([np.nan if metas[i].confidence is None else metas[i].confidence for i in successes])
+        if scheme in NEEDS_CONFIDENCE and np.isnan(conf).any():
+            first = successes[int(np.argmax(np.isnan(conf)))]
+            raise SelectionError(f"{store.path}: episode {first} (task {metas[first].task_name}) has no confidence; "
+                                 f"scheme {scheme!r} needs scored rollouts (run `seil selector score` first)")
+        if len(successes) <= k:
+            picks = np.arange(len(successes)) if scheme == "uniform" else SCHEMES[scheme](conf, len(successes), None)
+        else:
+            # one generator per task (seed, task): a task's pick does not depend on the other tasks
+            picks = SCHEMES[scheme](conf, k, np.random.default_rng([seed, task]))
+        chosen[task] = [successes[int(p)] for p in picks]
+    return chosen
+
+
+def select(scored_path: str | Path, out_path: str | Path, k: int = DEFAULT_K, scheme: str = DEFAULT_SCHEME,
+           seed: int = 0) -> TrajectoryStore:
+    """The selected episodes of the scored store, task by task in the scheme's order, as a new store.
+    Each keeps its metadata; `extra["selection"]` records {scheme, k, seed, rank}."""
+    check(scheme, k)
+    src = TrajectoryStore.open(scored_path)
+    chosen = choose(src, k, scheme, seed)
+    metas = src.metas()
+    indices = [i for task in sorted(chosen) for i in chosen[task]]
+    ranks = [r for task in sorted(chosen) for r in range(len(chosen[task]))]
+    extra = [{**metas[i].extra, "selection": {"scheme": scheme, "k": k, "seed": seed, "rank": r}}
+             for i, r in zip(indices, ranks)]
+    return write_subset(src, indices, out_path, extra=extra)

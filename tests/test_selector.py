@@ -1,0 +1,153 @@
+"""The trajectory selector: it learns task identity from scripted demos; scoring; bad input."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from seil_core.selector import (ResNet18, SelectorConfig, SelectorError, describe, load_selector, score,
+                                train_selector)
+from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
+
+FAST = dict(image_size=32, action_hidden=16, lstm_hidden=32, head_hidden=32, epochs=3, batch_size=4)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)  # faster than 2 on a shared 2-core machine
+    yield
+    torch.set_num_threads(n)
+
+
+def _synthetic(path, per_task: int, *, tasks=(0, 1, 2), frames: bool = True, seed: int = 0) -> TrajectoryStore:
+    """Task t pushes action dimension t; first frames are tinted by task; lengths vary."""
+    rng = np.random.default_rng(seed)
+    store = TrajectoryStore.create(path)
+    for t in tasks:
+        for _ in range(per_task):
+            T = int(rng.integers(5, 30))
+            a = rng.normal(0, 0.3, (T, 7)).astype(np.float32)
+            a[:, t] += 1.0
+            frame = np.clip(rng.normal(40 * t, 10, (40, 40, 3)), 0, 255).astype(np.uint8) if frames else None
+            meta = EpisodeMeta(task_index=t, task_name=f"task-{t}", instruction="", source="expert", success=True)
+            store.append(Episode(data={"action": a}, meta=meta, first_frame=frame))
+    store.finalize()
+    return TrajectoryStore.open(path)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("trained")
+    demos = _synthetic(tmp / "demos.zarr", 3)
+    out = train_selector(demos.path, tmp / "sel", SelectorConfig(**FAST, holdout_per_task=1))
+    return demos, out
+
+
+def test_train_saves_model_and_known_tasks(trained):
+    demos, out = trained
+    d = describe(out)
+    assert d["task_names"] == ["task-0", "task-1", "task-2"] and d["task_indices"] == [0, 1, 2]
+    assert d["demos"]["episodes"] == 6 and d["val_episodes"] == 3  # holdout: the last demo of each task
+    assert 0 <= d["val_accuracy"] <= 1 and len(d["history"]) == 3
+    assert json.loads((out / "selector.json").read_text()) == d
+    sel = load_selector(out)
+    assert sel.task_names == d["task_names"] and not sel.model.training
+
+
+def test_score_is_own_task_probability_and_padding_free(trained, tmp_path):
+    demos, out = trained
+    scored = score(out, demos.path, tmp_path / "scored.zarr")
+    conf = np.array([m.confidence for m in scored.metas()])
+    assert len(conf) == len(demos) and ((conf > 0) & (conf < 1)).all()
+    sel = load_selector(out)
+    from seil_core.selector import _read
+
+    trajs = _read(demos, list(range(len(demos))), True)
+    probs = sel.probabilities(trajs)
+    np.testing.assert_allclose(probs.sum(1), 1, rtol=1e-5)
+    np.testing.assert_allclose(conf, probs[np.arange(len(demos)), [m.task_index for m in demos.metas()]], rtol=1e-5)
+    # one at a time (no padding at all) gives what the padded batch gave
+    alone = np.concatenate([sel.probabilities(_read(demos, [i], True)) for i in range(len(demos))])
+    np.testing.assert_allclose(alone, probs, atol=1e-5)
+    assert scored.metas()[0].provenance["fingerprint"] == demos.fingerprint
+
+
+def test_sequence_variant_needs_no_frames(tmp_path):
+    demos = _synthetic(tmp_path / "noframes.zarr", 2, frames=False)
+    with pytest.raises(SelectorError, match="no first frames.*--variant sequence"):
+        train_selector(demos.path, tmp_path / "img", SelectorConfig(**FAST))
+    out = train_selector(demos.path, tmp_path / "seq", SelectorConfig(**FAST, variant="sequence"))
+    assert load_selector(out).model.image_encoder is None
+    assert len(score(out, demos.path, tmp_path / "s.zarr")) == 6
+
+
+def test_bad_input(trained, tmp_path):
+    demos, out = trained
+    other = _synthetic(tmp_path / "other.zarr", 1, tasks=(1, 5))
+    with pytest.raises(SelectorError, match=r"\['task-5'\] are not among the 3 tasks"):
+        score(out, other.path, tmp_path / "x.zarr")
+    no_frames = _synthetic(tmp_path / "noframes.zarr", 1, frames=False)
+    with pytest.raises(SelectorError, match="no first frames"):
+        score(out, no_frames.path, tmp_path / "x.zarr")
+    with pytest.raises(SelectorError, match="no selector here"):
+        score(tmp_path, demos.path, tmp_path / "x.zarr")
+    with pytest.raises(SelectorError, match="holdout_per_task=3 leaves no training demo"):
+        train_selector(demos.path, tmp_path / "y", SelectorConfig(**FAST, holdout_per_task=3))
+    with pytest.raises(SelectorError, match="task-5.*not among"):
+        train_selector(demos.path, tmp_path / "y", SelectorConfig(**FAST), val_path=other.path)
+    with pytest.raises(ValueError, match="sequence variant has none"):
+        SelectorConfig(variant="sequence", pretrained_path="r18.pt")
+    assert not (tmp_path / "x.zarr").exists() and not (tmp_path / "y").exists()
+
+
+def test_pretrained_torchvision_state_dict(tmp_path):
+    src = ResNet18()
+    for p in src.parameters():
+        torch.nn.init.normal_(p)
+    sd = {**src.state_dict(), "fc.weight": torch.zeros(1000, 512), "fc.bias": torch.zeros(1000)}
+    torch.save(sd, tmp_path / "r18.pt")
+    dst = ResNet18()
+    dst.load_torchvision(tmp_path / "r18.pt")
+    for k, v in src.state_dict().items():
+        torch.testing.assert_close(dst.state_dict()[k], v)
+    torch.save({"conv1.weight": torch.zeros(3)}, tmp_path / "bad.pt")
+    with pytest.raises(SelectorError, match="not a torchvision resnet18 state_dict"):
+        ResNet18().load_torchvision(tmp_path / "bad.pt")
+
+
+def test_cli(trained, tmp_path):
+    from flows.cli import app
+
+    demos, _ = trained
+    runner = CliRunner()
+    r = runner.invoke(app, ["selector", "train", "--demos", demos.path, "--out", str(tmp_path / "cli_sel"),
+                            "--variant", "sequence", "--epochs", "2", "--holdout", "1"])
+    assert r.exit_code == 0, r.output
+    assert "sequence selector over 3 tasks, 6 demos" in r.output and "val accuracy" in r.output
+    r = runner.invoke(app, ["selector", "score", "--selector", str(tmp_path / "cli_sel"), "--rollouts", demos.path,
+                            "--out", str(tmp_path / "scored.zarr")])
+    assert r.exit_code == 0 and "scored 9 episodes" in r.output, r.output
+    r = runner.invoke(app, ["selector", "train", "--demos", demos.path, "--out", str(tmp_path / "z"),
+                            "--variant", "video"])
+    assert r.exit_code == 2 and r.output.startswith("error:") and r.output.strip().count("\n") == 0, r.output
+
+
+@pytest.mark.slow
+def test_selector_learns_task_identity_from_scripted_demos(tmp_path):
+    """5 libero_object tasks, E_aug-perturbed initial states; held out: other perturbations."""
+    from envs.demos import generate_demos
+    from envs.eaug import EAug
+
+    tasks = [0, 1, 2, 3, 4]
+    train = generate_demos("libero_object", 2, tmp_path / "train.zarr", tasks=tasks, eaug=EAug(magnitude=0.03),
+                           seed=1, workers=1, first_frame_size=64)
+    val = generate_demos("libero_object", 2, tmp_path / "val.zarr", tasks=tasks, eaug=EAug(magnitude=0.03),
+                         seed=2, workers=1, first_frame_size=64)
+    config = SelectorConfig(image_size=64, epochs=30, batch_size=10)
+    d = describe(train_selector(train.path, tmp_path / "sel", config, val_path=val.path))
+    assert d["train_accuracy"] == 1.0
+    assert d["val_accuracy"] >= 0.6, d["val_accuracy"]  # chance: 0.2
