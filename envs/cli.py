@@ -12,7 +12,8 @@ def _fail(message: str) -> None:
     raise typer.Exit(2)
 
 
-def _tasks(value: Optional[str]) -> Optional[list]:
+def parse_tasks(value: Optional[str]) -> Optional[list]:
+    """`--tasks` as given: comma-separated task indices or names; None or empty: all tasks."""
     if not value:
         return None
     return [int(t) if t.strip().isdigit() else t.strip() for t in value.split(",") if t.strip()]
@@ -43,7 +44,7 @@ def register(app: typer.Typer) -> None:
         console = Console(stderr=True)
         try:
             store = generate_demos(
-                suite, shots, out, tasks=_tasks(tasks), obs=obs, image_size=image_size,
+                suite, shots, out, tasks=parse_tasks(tasks), obs=obs, image_size=image_size,
                 eaug=EAug(magnitude=eaug) if eaug > 0 else None, seed=seed, workers=workers,
                 overwrite=overwrite, progress=lambda msg: console.print(f"[dim]{msg}[/dim]"),
             )

@@ -37,12 +37,17 @@ def expert_episode(env, job: Job) -> dict:
         # so resetting with the same arguments reproduces it.
         env.reset(init_state=job.init_state, **({"eaug": job.eaug, "seed": job.seed} if job.eaug else {}))
         first_frame = env.first_frame(spec.first_frame_size)
-    data = {}
-    if success and observations:
-        data = {k: np.stack([o[k] for o in observations]) for k in observations[0]}
-        data["action"] = actions.astype(np.float32)
+    data = episode_data(observations, actions) if success and observations else {}
     return {"success": success, "data": data, "first_frame": first_frame, "info": info,
             "reset_info": dict(env.last_reset_info)}
+
+
+def episode_data(observations, actions) -> dict[str, np.ndarray]:
+    """Per-step observations (observations[t] seen before actions[t]) and actions as the store's
+    arrays, actions float32; shared by expert demos and recorded rollouts."""
+    data = {k: np.stack([o[k] for o in observations]) for k in observations[0]}
+    data["action"] = np.asarray(actions, dtype=np.float32).reshape(-1, 7)
+    return data
 
 
 class DemoError(RuntimeError):

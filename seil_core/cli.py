@@ -210,3 +210,94 @@ def register(app: typer.Typer) -> None:
         except StoreError as err:
             _fail(err)
         typer.echo(f"{out}: {len(store)} episodes, {store.n_steps} steps, fingerprint {store.fingerprint}")
+
+    policy_help = ("Policy checkpoint written by `seil train`, or 'expert': the scripted expert as a "
+                   "reference actor (checks the pipeline; not a learned policy).")
+    perturb_help = "E_aug magnitude in metres: max |dx|, |dy| of each object's initial offset (0: off)."
+    tasks_help = "Comma-separated task indices or names (default: every task of the suite the policy knows)."
+
+    @app.command("rollout")
+    def rollout(
+        policy: str = typer.Option(..., help=policy_help),
+        ema: bool = typer.Option(False, "--ema", help="Roll out the checkpoint's EMA weights (M_aug)."),
+        suite: str = typer.Option(..., help="LIBERO suite: libero_spatial, libero_object, libero_goal, libero_10."),
+        tasks: Optional[str] = typer.Option(None, help=tasks_help),
+        episodes: int = typer.Option(25, min=1, help="Episodes per task (paper: 25 per model per round)."),
+        perturb: float = typer.Option(0.0, min=0.0, max=0.2, help=perturb_help),
+        workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
+        round_: int = typer.Option(0, "--round", min=0, help="Evolution round recorded on every episode."),
+        seed: int = typer.Option(0, min=0, help="Seed of the E_aug offsets."),
+        horizon: Optional[int] = typer.Option(None, min=1, help="Policy steps per episode (default: the suite's, 600)."),
+        out: str = typer.Option(..., help="Trajectory store to write (every episode, success or not)."),
+        overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
+    ) -> None:
+        """Recorded rollouts: every episode of the policy, success or not, into a store."""
+        from envs.cli import parse_tasks
+        from envs.eaug import EAug
+        from seil_core.rollout import progress_bar, record_rollouts
+
+        try:
+            with progress_bar(f"rollout {'EMA' if ema else policy if policy == 'expert' else 'base'}") as bar:
+                store = record_rollouts(policy, suite, ema=ema, tasks=parse_tasks(tasks), episodes=episodes,
+                                        eaug=EAug(magnitude=perturb) if perturb > 0 else None, round=round_,
+                                        workers=workers, seed=seed, out=out, horizon=horizon,
+                                        overwrite=overwrite, progress=bar)
+        except (ValueError, FileExistsError, RuntimeError) as err:
+            _fail(type(err)(" ".join(str(err).split())))
+        wins = sum(m.success for m in store.metas())
+        typer.echo(f"{out}: {len(store)} episodes ({wins} successes), {store.n_steps} steps, "
+                   f"fingerprint {store.fingerprint}")
+
+    @app.command("eval")
+    def eval_(
+        policy: str = typer.Option(..., help=policy_help),
+        ema: bool = typer.Option(False, "--ema", help="Evaluate the checkpoint's EMA weights (M_aug)."),
+        suite: str = typer.Option(..., help="LIBERO suite: libero_spatial, libero_object, libero_goal, libero_10."),
+        tasks: Optional[str] = typer.Option(None, help=tasks_help),
+        episodes: int = typer.Option(50, min=1, help="Episodes per task; episode j starts from official initial state j (LIBERO: 50)."),
+        perturb: float = typer.Option(0.0, min=0.0, max=0.2, help=perturb_help + " Robustness view, not LIBERO's protocol."),
+        videos: int = typer.Option(0, min=0, help="MP4s of the agentview camera of the first N episodes per task."),
+        video_dir: Optional[str] = typer.Option(None, help="Folder for videos (default: beside --out, or ./eval-videos)."),
+        workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
+        seed: int = typer.Option(0, min=0, help="Seed of the E_aug offsets."),
+        horizon: Optional[int] = typer.Option(None, min=1, help="Override the suite's horizon (600): quick checks only."),
+        out: Optional[str] = typer.Option(None, help="Write the results as JSON here."),
+        overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
+    ) -> None:
+        """Success rate per task and mean, by LIBERO's protocol (official initial states)."""
+        from pathlib import Path
+
+        from rich.console import Console
+        from rich.table import Table
+
+        from envs.cli import parse_tasks
+        from envs.eaug import EAug
+        from seil_core.evaluate import evaluate, write_results
+        from seil_core.rollout import progress_bar
+
+        if out and Path(out).exists() and not overwrite:
+            _fail(FileExistsError(f"{out}: already exists (pass --overwrite to replace it)"))
+        if videos and video_dir is None:
+            video_dir = str(Path(out).with_suffix("")) + "-videos" if out else "eval-videos"
+        try:
+            with progress_bar(f"eval {'EMA' if ema else policy if policy == 'expert' else 'base'}") as bar:
+                results = evaluate(policy, suite, ema=ema, tasks=parse_tasks(tasks), episodes=episodes,
+                                   eaug=EAug(magnitude=perturb) if perturb > 0 else None, workers=workers,
+                                   videos=videos, video_dir=video_dir, seed=seed, horizon=horizon,
+                                   progress=bar)
+        except (ValueError, RuntimeError) as err:
+            _fail(type(err)(" ".join(str(err).split())))
+        table = Table(title=f"{results['policy']} on {suite} ({results['initial_states']} initial states)",
+                      title_justify="left")
+        for col in ("task", "name", "success", "SR %", "failures"):
+            table.add_column(col, justify="left" if col in ("name", "failures") else "right")
+        for t in results["tasks"]:
+            table.add_row(str(t["task_index"]), t["task_name"], f"{t['successes']}/{t['episodes']}",
+                          f"{100 * t['success_rate']:.1f}", ", ".join(f"{k} {n}" for k, n in t["failures"].items()))
+        table.add_row("", "mean", "", f"{100 * results['mean_success_rate']:.1f}", "")
+        Console().print(table)
+        if out:
+            write_results(results, out)
+            typer.echo(f"wrote {out}")
+        if results["videos"]:
+            typer.echo(f"{len(results['videos'])} videos in {video_dir}")

@@ -1,0 +1,124 @@
+"""Evaluation by LIBERO's protocol: success rate per task and its mean over tasks.
+
+LIBERO's `metric.py`: episode j of a task starts from the task's official initial state j (the
+benchmark ships 50; more episodes cycle through them), steps `SETTLE_STEPS` zero actions, then the
+policy acts for at most the suite's horizon (600); an episode succeeds if the task's goal held at
+any step. The success rate of a task is successes / episodes and the suite's is the mean over its
+tasks. With `eaug` the same episodes start from the official states plus small E_aug offsets
+(seeded by (seed, task, j), identical for every model: a robustness view, not LIBERO's protocol).
+
+An episode the pool could not run (worker crash or timeout after its retry) counts as a failure
+and is reported (`lost`). Videos: MP4s of the agentview camera of the first `videos` episodes of
+each task; only those episodes render (state mode renders nothing otherwise).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from envs.eaug import EAug
+from envs.workers import Job, WorkerPool
+from seil_core.rollout import (
+    _EVAL, EpisodeOutcome, EpisodeSpec, check_run_args, episode_seed, outcome_of, pool_for,
+)
+
+
+def evaluate(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int | str] | None = None,
+             episodes: int = 50, eaug: EAug | None = None, workers: int = 2, videos: int = 0,
+             video_dir: str | Path | None = None, video_size: int = 128, seed: int = 0,
+             obs: str | None = None, horizon: int | None = None,
+             progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
+             pool: WorkerPool | None = None) -> dict[str, Any]:
+    """Success rates of a policy on `suite` (LIBERO's protocol; module docstring).
+
+    `policy_ckpt`: a checkpoint path, 'expert' (the scripted reference actor) or an actor factory;
+    `tasks`: indices or names (None: every task of the suite the policy knows); `videos`: MP4s of
+    the first N episodes per task into `video_dir`; `horizon`: override the suite's horizon (quick
+    checks only: then it is not LIBERO's protocol); `progress(done, total, outcome)` after each
+    episode. Returns a JSON-ready dict: per-task and mean success rate (fractions in [0, 1]), every
+    episode's outcome, the settings."""
+    from envs.suites import SETTLE_STEPS
+    from seil_core.actors import resolve_policy
+
+    check_run_args(suite, episodes=episodes, seed=seed, horizon=horizon)
+    if not isinstance(videos, int) or videos < 0:
+        raise ValueError(f"videos must be an int >= 0, got {videos!r}")
+    if videos and video_dir is None:
+        raise ValueError("videos > 0 needs a video_dir to write them to")
+    if not (isinstance(video_size, int) and 16 <= video_size <= 1024 and video_size % 16 == 0):
+        raise ValueError(f"video_size must be a multiple of 16 in 16..1024 px, got {video_size!r}")
+    res = resolve_policy(policy_ckpt, suite, ema=ema, tasks=tasks, obs=obs)
+
+    jobs = []
+    for task in res.tasks:
+        for j in range(episodes):
+            video = (str(Path(video_dir) / f"task{task.index:02d}-{task.name}-ep{j:03d}.mp4")
+                     if j < videos else None)
+            jobs.append(Job(
+                suite=suite, task=task.index, init_state=j % task.n_init_states, eaug=eaug,
+                seed=episode_seed(seed, _EVAL, task.index, j) if eaug else None, obs=res.obs_mode,
+                image_size=res.image_size, job_id=(task.index, j),
+                payload=EpisodeSpec(res.spec, horizon=horizon, record=False, video_path=video,
+                                    video_size=video_size)))
+    by_index = {t.index: t for t in res.tasks}
+    rows: dict[tuple, dict] = {}
+    t0 = time.perf_counter()
+    with ExitStack() as stack:
+        for done, result in enumerate(pool_for(pool, workers, stack).map(jobs), 1):
+            task_index, j = result.job_id
+            outcome = outcome_of(result, res.spec.source, by_index[task_index], j)
+            v = result.value if result.ok else None
+            info = v["reset_info"] if v else {}
+            rows[(task_index, j)] = {
+                "task_index": task_index, "episode": j, "init_state_index": result.job.init_state,
+                "seed": result.job.seed, "eaug_offsets": info.get("eaug_offsets") or {},
+                "success": outcome.success, "failure_reason": outcome.failure_reason, "steps": outcome.steps,
+                "lost": outcome.lost, "video": v["video"] if v else None,
+                "seconds": round(result.seconds, 3)}
+            if progress is not None:
+                progress(done, len(jobs), outcome)
+    wall = time.perf_counter() - t0
+    episodes_out = [rows[k] for k in sorted(rows)]
+    per_task = []
+    for task in res.tasks:
+        mine = [e for e in episodes_out if e["task_index"] == task.index]
+        failures: dict[str, int] = {}
+        for e in mine:
+            if not e["success"]:
+                key = e["failure_reason"].split(":")[0] or "failed"
+                failures[key] = failures.get(key, 0) + 1
+        wins = [e["steps"] for e in mine if e["success"]]
+        per_task.append({
+            "task_index": task.index, "task_name": task.name, "instruction": task.instruction,
+            "episodes": len(mine), "successes": len(wins), "success_rate": len(wins) / len(mine),
+            "failures": failures, "lost": sum(e["lost"] for e in mine),
+            "mean_steps_to_success": sum(wins) / len(wins) if wins else None})
+    steps = sum(e["steps"] for e in episodes_out)
+    return {
+        "suite": suite, "policy": res.spec.label, "ema": res.spec.ema, "source": res.spec.source,
+        "obs_mode": res.obs_mode, "episodes_per_task": episodes,
+        "protocol": "libero" if eaug is None and horizon is None else "custom",
+        "initial_states": "official" if eaug is None else "official + E_aug offsets",
+        "eaug": asdict(eaug) if eaug else None, "seed": seed,
+        "horizon": horizon or res.tasks[0].horizon, "settle_steps": SETTLE_STEPS,
+        "mean_success_rate": sum(t["success_rate"] for t in per_task) / len(per_task),
+        "tasks": per_task, "episodes": episodes_out,
+        "env_steps": steps, "wall_seconds": round(wall, 2),
+        "videos": [e["video"] for e in episodes_out if e["video"]],
+    }
+
+
+def write_results(results: dict, path: str | Path) -> Path:
+    """The results JSON at `path`, written beside it and moved into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(results, indent=2) + "\n")
+    os.replace(tmp, path)
+    return path

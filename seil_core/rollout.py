@@ -1,0 +1,363 @@
+"""Recorded rollouts: the base and EMA policies act in the simulator and every episode is kept.
+
+`record_rollouts` runs K episodes per task on the env layer's worker pool and writes each one,
+success or not, to a trajectory store: the observations the policy saw, its actions, the first
+frame (the selector's input) and the metadata of `seil_core.store.EpisodeMeta` (source base/ema,
+round, initial state, E_aug offsets and seed, success, failure reason). Episode j of a task starts
+from official initial state j mod 50, perturbed by E_aug when it is given; E_aug seeds derive from
+(seed, round, source, task, j), so a run is deterministic given its seed and base and EMA explore
+different perturbations. `record_rollouts_many` runs several models (base and EMA) through one
+pool, each into its own store: the workers interleave their episodes and keep every env built.
+
+Stores are built beside their outputs and moved into place when complete; episodes are written in
+job order (whatever order the workers finish them in). An episode the pool could not run (a worker
+crash or timeout after its retry, or an error before the first step) has no steps to store: it is
+listed in the store's `rollout` attribute under `lost`, with the reason.
+
+`policy_episode` is the worker-side episode of both rollouts and evaluation (`seil_core.evaluate`).
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.demos import episode_data
+from envs.eaug import EAug
+from envs.workers import Job, Result, WorkerPool
+from seil_core.actors import ActorSpec, PolicyError, ResolvedPolicy, actor_for, resolve_policy
+
+_ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never share E_aug offsets
+_SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What one policy episode does (the payload of its Job)."""
+    actor: ActorSpec
+    horizon: int | None = None       # policy steps; None: the suite's (LIBERO: 600)
+    record: bool = True              # return observations and actions (rollouts), or only the outcome
+    first_frame_size: int = 0        # px of the agentview first frame to return; 0: none
+    video_path: str | None = None    # write an MP4 of the episode's agentview camera here
+    video_size: int = 128            # px of the video frames (a multiple of 16)
+    fps: int = 20                    # LIBERO's control rate
+
+
+def policy_episode(env, job: Job) -> dict:
+    """Worker-side: reset to the job's initial state (E_aug on top), LIBERO's settle steps (in
+    reset), then the actor until success, the horizon or an unstable sim. observations[t] is what
+    the actor saw before actions[t]."""
+    spec: EpisodeSpec = job.payload
+    t_start = time.perf_counter()
+    actor = actor_for(spec.actor, env)
+    obs = env.reset(init_state=job.init_state, eaug=job.eaug, seed=job.seed)
+    reset_info = dict(env.last_reset_info)
+    first_frame = env.first_frame(spec.first_frame_size) if spec.first_frame_size else None
+    actor.reset(env.spec.name)
+    horizon = spec.horizon or env.spec.horizon
+    video = _agentview(env, spec) if spec.video_path else None
+    frames = [video(obs)] if video else []
+    observations, actions = [], []
+    success, reason, act_s, t = False, "", 0.0, 0
+    t_loop = time.perf_counter()
+    for t in range(1, horizon + 1):
+        t0 = time.perf_counter()
+        try:
+            action = np.asarray(actor.act(obs), dtype=np.float64)
+        except Exception as e:  # a policy bug ends this episode, not the whole run
+            reason = f"policy error: {type(e).__name__}: {e}"
+            t -= 1
+            break
+        act_s += time.perf_counter() - t0
+        if action.shape != (7,) or not np.isfinite(action).all():
+            reason = f"bad action from the policy: shape {action.shape}, finite {bool(np.isfinite(action).all())}"
+            t -= 1
+            break
+        if spec.record:
+            observations.append(obs)
+            actions.append(action)
+        obs, done, info = env.step(action)
+        if video:
+            frames.append(video(obs))
+        success = bool(info["success"])
+        if done:
+            reason = info["failure_reason"]
+            break
+    else:
+        reason = "" if success else "horizon"
+    out = {"success": success, "failure_reason": reason, "steps": t, "reset_info": reset_info,
+           "first_frame": first_frame, "seconds": time.perf_counter() - t_start,
+           "loop_seconds": time.perf_counter() - t_loop, "act_seconds": act_s, "video": None}
+    if spec.record and observations:
+        out["data"] = episode_data(observations, actions)
+    if video and len(frames) > 1:
+        out["video"] = write_video(frames, spec.video_path, spec.fps)
+    return out
+
+
+def _agentview(env, spec: EpisodeSpec) -> Callable[[dict], np.ndarray]:
+    # rgb mode already rendered the camera at the right size; state mode renders only here
+    if env.obs_mode == "rgb" and env.image_size == spec.video_size:
+        return lambda obs: obs["agentview_rgb"]
+    return lambda obs: env.first_frame(spec.video_size)
+
+
+def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: int = 20) -> str:
+    """An H.264 MP4 of (H, W, 3) uint8 frames, written beside `path` and moved into place."""
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.mp4")
+    try:
+        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=8, pixelformat="yuv420p",
+                                macro_block_size=16) as writer:
+            for f in frames:
+                writer.append_data(np.ascontiguousarray(f))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return str(path)
+
+
+def episode_seed(seed: int, *parts: int) -> int:
+    """A 31-bit seed for one episode, a function of the run's seed and the episode's identity."""
+    return int(np.random.SeedSequence([seed, *parts]).generate_state(1)[0] >> 1)
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """One finished episode, as progress callbacks see it."""
+    source: str
+    task_index: int
+    task_name: str
+    episode: int            # j: the episode's number within its task
+    init_state_index: int
+    success: bool
+    failure_reason: str     # '' on success; 'horizon', 'unstable: ...', 'policy error: ...', 'lost: ...'
+    steps: int
+    seconds: float
+    lost: bool = False      # the pool could not run it (no steps recorded)
+
+
+def outcome_of(result: Result, source: str, task, episode: int) -> EpisodeOutcome:
+    """The outcome of a pool result; a failed job or one with no step is lost, with the reason."""
+    v = result.value if result.ok else None
+    lost = v is None or v["steps"] == 0
+    if v is None:
+        reason = "lost: " + (result.error.strip().splitlines() or ["unknown error"])[-1]
+    elif lost:
+        reason = "lost: " + (v["failure_reason"] or "no step taken")
+    else:
+        reason = v["failure_reason"]
+    return EpisodeOutcome(
+        source=source, task_index=task.index, task_name=task.name, episode=episode,
+        init_state_index=result.job.init_state, success=bool(v and v["success"] and not lost),
+        failure_reason=reason, steps=v["steps"] if v else 0, seconds=result.seconds, lost=lost)
+
+
+@contextmanager
+def progress_bar(description: str) -> Iterator[Callable[[int, int, EpisodeOutcome], None]]:
+    """A rich progress bar on stderr with the running success rate; yields the progress callback.
+    The bar appears with the first finished episode, so an error before any episode prints alone."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
+        TimeRemainingColumn
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("success {task.fields[wins]}/{task.completed} ({task.fields[rate]})"),
+               TextColumn("{task.fields[lost]}"), TimeElapsedColumn(), TimeRemainingColumn())
+    bar = Progress(*columns, console=Console(stderr=True))
+    task, wins, lost = None, 0, 0
+
+    def update(done: int, total: int, outcome: EpisodeOutcome) -> None:
+        nonlocal task, wins, lost
+        if task is None:
+            bar.start()
+            task = bar.add_task(description, total=total, wins=0, rate="-", lost="")
+        wins += outcome.success
+        lost += outcome.lost
+        bar.update(task, completed=done, total=total, wins=wins, rate=f"{100 * wins / done:.0f}%",
+                   lost=f"{lost} lost" if lost else "")
+
+    try:
+        yield update
+    finally:
+        if task is not None:
+            bar.stop()
+
+
+def check_run_args(suite: str, *, episodes: int, seed: int, horizon: int | None) -> None:
+    """Refuse values that would make a run meaningless, before anything starts."""
+    from envs.suites import HORIZON
+
+    if not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes per task must be an int >= 1, got {episodes!r}")
+    if not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    if suite in HORIZON and horizon is not None and not (1 <= horizon <= HORIZON[suite]):
+        raise ValueError(f"horizon must be 1..{HORIZON[suite]} (the suite's) steps, got {horizon}")
+
+
+def pool_for(pool: WorkerPool | None, workers: int, stack: ExitStack) -> WorkerPool:
+    """The caller's pool (its episode function must be policy_episode), or a new one closed with
+    `stack`."""
+    if pool is not None:
+        if pool.episode_fn is not policy_episode:
+            raise ValueError("pool must run seil_core.rollout.policy_episode episodes")
+        return pool
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+    return stack.enter_context(WorkerPool(workers, policy_episode))
+
+
+@dataclass(frozen=True)
+class RolloutRequest:
+    """One model to roll out, into its own store. `policy`: a checkpoint path, 'expert' (the
+    scripted reference actor) or an actor factory `factory(env) -> Actor`."""
+    policy: Any
+    out: str | Path
+    ema: bool = False
+
+
+def record_rollouts(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int | str] | None = None,
+                    episodes: int = 25, eaug: EAug | None = None, round: int = 0, workers: int = 2,
+                    seed: int = 0, out: str | Path, first_frame_size: int = 128, obs: str | None = None,
+                    horizon: int | None = None, overwrite: bool = False,
+                    progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
+                    pool: WorkerPool | None = None):
+    """Roll out one model: `episodes` per task, every episode recorded into the store at `out`.
+
+    `policy_ckpt`: a checkpoint path, 'expert' or an actor factory; `tasks`: indices or names (None:
+    every task of the suite the policy knows); `eaug`: E_aug on top of the official initial states
+    (None: off); `round`: the evolution round recorded on each episode; `obs`: the env's observation
+    mode (None: the policy's); `horizon`: policy steps per episode (None: the suite's); `progress`:
+    called as progress(done, total, outcome) after each episode; `pool`: a WorkerPool running
+    `policy_episode` to use instead of starting `workers` processes. Returns the store, read-only."""
+    return record_rollouts_many(
+        [RolloutRequest(policy_ckpt, out, ema)], suite, tasks=tasks, episodes=episodes, eaug=eaug,
+        round=round, workers=workers, seed=seed, first_frame_size=first_frame_size, obs=obs,
+        horizon=horizon, overwrite=overwrite, progress=progress, pool=pool)[0]
+
+
+def record_rollouts_many(requests: Sequence[RolloutRequest], suite: str, *,
+                         tasks: Sequence[int | str] | None = None, episodes: int = 25,
+                         eaug: EAug | None = None, round: int = 0, workers: int = 2, seed: int = 0,
+                         first_frame_size: int = 128, obs: str | None = None, horizon: int | None = None,
+                         overwrite: bool = False,
+                         progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
+                         pool: WorkerPool | None = None) -> list:
+    """Several models (typically base and EMA) rolled out at the same time through one pool, each
+    into its own store; arguments as in `record_rollouts`, shared by every request. Every store is
+    checked before any episode runs; none is moved into place unless all complete."""
+    from seil_core.store import Episode, EpisodeMeta, TrajectoryStore, atomic_output
+
+    check_run_args(suite, episodes=episodes, seed=seed, horizon=horizon)
+    if not isinstance(round, int) or round < 0:
+        raise ValueError(f"round must be an int >= 0, got {round!r}")
+    if not (isinstance(first_frame_size, int) and 8 <= first_frame_size <= 1024):
+        raise ValueError(f"first_frame_size must be an int in 8..1024 px, got {first_frame_size!r}")
+    if not requests:
+        raise ValueError("no rollout requested")
+    outs = [Path(r.out) for r in requests]
+    if len({o.resolve() for o in outs}) != len(outs):
+        raise ValueError(f"two rollouts write to the same store: {', '.join(map(str, outs))}")
+    for o in outs:
+        if o.exists() and not overwrite:
+            raise FileExistsError(f"{o}: already exists (pass --overwrite to replace it)")
+    resolved: list[ResolvedPolicy] = [resolve_policy(r.policy, suite, ema=r.ema, tasks=tasks, obs=obs)
+                                      for r in requests]
+
+    jobs, order = [], [[] for _ in requests]
+    task_of = {}
+    all_tasks = sorted({s.index: s for res in resolved for s in res.tasks}.values(), key=lambda s: s.index)
+    for task in all_tasks:
+        task_of[task.index] = task
+        for j in range(episodes):
+            for r, res in enumerate(resolved):
+                if task not in res.tasks:
+                    continue
+                source = res.spec.source
+                jobs.append(Job(
+                    suite=suite, task=task.index, init_state=j % task.n_init_states, eaug=eaug,
+                    seed=episode_seed(seed, _ROLLOUT, round, _SOURCE_CODE[source], task.index, j) if eaug else None,
+                    obs=res.obs_mode, image_size=res.image_size, job_id=(r, task.index, j),
+                    payload=EpisodeSpec(res.spec, horizon=horizon, record=True, first_frame_size=first_frame_size)))
+                order[r].append((task.index, j))
+
+    with ExitStack() as stack:
+        tmps = [stack.enter_context(atomic_output(o)) for o in outs]
+        stores = [TrajectoryStore.create(t, overwrite=True, first_frame_shape=(first_frame_size,) * 2) for t in tmps]
+        pending: list[dict] = [{} for _ in requests]
+        nxt = [0] * len(requests)
+        lost: list[list[dict]] = [[] for _ in requests]
+        done = 0
+
+        def flush(r: int) -> None:
+            while nxt[r] < len(order[r]) and order[r][nxt[r]] in pending[r]:
+                item = pending[r].pop(order[r][nxt[r]])
+                nxt[r] += 1
+                if isinstance(item, Episode):
+                    stores[r].append(item)
+                else:
+                    lost[r].append(item)
+
+        for result in pool_for(pool, workers, stack).map(jobs):
+            r, task_index, j = result.job_id
+            res, task = resolved[r], task_of[task_index]
+            outcome = outcome_of(result, res.spec.source, task, j)
+            v = result.value
+            if outcome.lost:
+                pending[r][(task_index, j)] = {
+                    "task_index": task_index, "task_name": task.name, "episode": j,
+                    "init_state_index": result.job.init_state, "seed": result.job.seed,
+                    "reason": outcome.failure_reason.removeprefix("lost: "),
+                    "error": result.error if not result.ok else ""}
+            else:
+                info = v["reset_info"]
+                meta = EpisodeMeta(
+                    task_index=task_index, task_name=task.name, instruction=task.instruction,
+                    source=res.spec.source, round=round, init_state_index=info["init_state_index"],
+                    eaug_offsets=info["eaug_offsets"] or {}, seed=result.job.seed, success=outcome.success,
+                    failure_reason=outcome.failure_reason,
+                    extra={"suite": suite, "obs_mode": res.obs_mode, "policy": res.spec.label, "episode": j,
+                           "eaug_tries": info.get("eaug_tries", 0)})
+                pending[r][(task_index, j)] = Episode(data=v["data"], meta=meta, first_frame=v["first_frame"])
+            flush(r)
+            done += 1
+            if progress is not None:
+                progress(done, len(jobs), outcome)
+        for r, res in enumerate(resolved):
+            if len(lost[r]) == len(order[r]):
+                first = lost[r][0]
+                raise RuntimeError(f"{outs[r]}: every rollout episode was lost; the first "
+                                   f"({first['task_name']} episode 0): {first['reason']}\n{first['error']}")
+            stores[r] = _finish(tmps[r], {
+                "suite": suite, "policy": res.spec.label, "ema": res.spec.ema, "source": res.spec.source,
+                "round": round, "episodes_per_task": episodes, "tasks": [s.index for s in res.tasks],
+                "eaug": asdict(eaug) if eaug else None, "seed": seed, "obs_mode": res.obs_mode,
+                "horizon": horizon or res.tasks[0].horizon, "lost": lost[r]})
+    return [TrajectoryStore.open(o) for o in outs]
+
+
+def _finish(path: str, rollout_attrs: dict):
+    """Record how the rollouts were made in the store's attributes (covered by its fingerprint),
+    then finalize it."""
+    import zarr
+
+    from seil_core.store import TrajectoryStore
+
+    zarr.open_group(store=path, mode="r+").update_attributes({"rollout": rollout_attrs})
+    store = TrajectoryStore.open(path, "a")
+    store.finalize()
+    return store
+
+
+__all__ = ["EpisodeOutcome", "EpisodeSpec", "PolicyError", "RolloutRequest", "episode_data", "episode_seed",
+           "policy_episode", "record_rollouts", "record_rollouts_many", "write_video"]
