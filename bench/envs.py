@@ -71,7 +71,7 @@ def env_steps_per_s(env, steps: int, seed: int = 0) -> float:
 def reset_seconds(env, n: int, eaug=None) -> float:
     t0 = time.perf_counter()
     for i in range(n):
-        env.reset(i % env.spec.n_init_states, eaug=eaug, seed=i if eaug is not None else None)
+        env.reset(i % env.spec.n_init_states, eaug=eaug, seed=None if eaug is None else 1000 + i)
     return (time.perf_counter() - t0) / n
 
 
@@ -104,48 +104,66 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", help="also write the figures as JSON here")
     args = ap.parse_args(argv)
 
-    rows = []  # (what, value, unit, env steps/s or None)
     env = make(args.suite, args.task)
     substeps = int(round(env.raw.control_timestep / env.raw.model_timestep))
-    mj = raw_mj_steps_per_s(env, 20 * substeps * 10)
-    rows.append(("raw mujoco mj_step", mj, "mj_step/s", None))
-    rows.append(("env `state`", env_steps_per_s(env, args.steps), "steps/s", True))
-    rows.append(("reset (official init state + 5 settle steps)", reset_seconds(env, args.resets), "s", None))
-    rows.append(("reset with E_aug (3 cm)", reset_seconds(env, args.resets, EAug()), "s", None))
-    env.reset(0)
-    t0 = time.perf_counter()
-    env.first_frame(128)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    env.first_frame(128)
-    later = time.perf_counter() - t0
-    rows.append(("first_frame(128) in `state` mode, first call (builds GL context)", first, "s", None))
-    rows.append(("first_frame(128) in `state` mode, later calls", later, "s", None))
-    env.close()
-    for antialias in (True, False):
-        env = make(args.suite, args.task, obs="rgb", image_size=128, antialias=antialias)
-        env.reset(0)  # builds the renderer
-        label = "env `rgb` 128 px, 2 cameras" + ("" if antialias else ", no anti-aliasing")
-        rows.append((label, env_steps_per_s(env, max(30, args.steps // 5)), "steps/s", True))
-        env.close()
-    one = workers_steps_per_s(args.suite, args.task, 1, args.episodes, args.length)
-    two = workers_steps_per_s(args.suite, args.task, 2, args.episodes, args.length)
-    rows.append(("1 worker process, `state`, incl. resets", one, "steps/s", True))
-    rows.append(("2 worker processes, `state`, incl. resets (total)", two, "steps/s", True))
+    n_raw = 200 * substeps
+    rows = []  # (what, value, unit, is_rate, raw mj_step/s around it)
 
-    sim_limit = mj / substeps
-    print(f"\n{args.suite} task {args.task}, {substeps} substeps per env step, raw-sim limit "
-          f"{sim_limit:.0f} env steps/s; ratio = env steps/s / (mj_step/s / {substeps})\n")
-    print("| measurement | value | unit | ratio to raw sim |")
-    print("|---|---|---|---|")
+    def measure(what, unit, fn, is_rate=True):
+        # The machine is shared: the raw rate is re-measured around every row, and each ratio
+        # uses the mean of the two.
+        before = raw_mj_steps_per_s(env, n_raw)
+        value = fn()
+        raw = (before + raw_mj_steps_per_s(env, n_raw)) / 2
+        rows.append((what, value, unit, is_rate, raw))
+        print(f"  {what}: {value:.3g} {unit} (raw {raw:.0f} mj_step/s)", flush=True)
+        return value
+
+    measure("raw mujoco mj_step", "mj_step/s", lambda: raw_mj_steps_per_s(env, 10 * n_raw), False)
+    measure("env `state`", "steps/s", lambda: env_steps_per_s(env, args.steps))
+    measure("reset (official init state + 5 settle steps)", "s",
+            lambda: reset_seconds(env, args.resets), False)
+    measure("reset with E_aug 3 cm, new init states", "s",
+            lambda: reset_seconds(env, args.resets, EAug()), False)
+    measure("reset with E_aug 3 cm, init states seen before (reference settle cached)", "s",
+            lambda: reset_seconds(env, args.resets, EAug()), False)
+
+    def first_frame_seconds():
+        env.reset(0)
+        t0 = time.perf_counter()
+        env.first_frame(128)
+        return time.perf_counter() - t0
+
+    measure("first_frame(128) in `state` mode, first call (builds the GL context)", "s",
+            first_frame_seconds, False)
+    measure("first_frame(128) in `state` mode, later calls", "s", first_frame_seconds, False)
+    for antialias in (True, False):
+        cam = make(args.suite, args.task, obs="rgb", image_size=128, antialias=antialias)
+        cam.reset(0)  # builds the renderer
+        label = "env `rgb` 128 px, 2 cameras" + ("" if antialias else ", anti-aliasing off")
+        measure(label, "steps/s", lambda: env_steps_per_s(cam, max(30, args.steps // 5)))
+        cam.close()
+    one = measure("1 worker process, `state`, episodes incl. resets", "steps/s",
+                  lambda: workers_steps_per_s(args.suite, args.task, 1, args.episodes, args.length))
+    two = measure("2 worker processes, `state`, episodes incl. resets (total)", "steps/s",
+                  lambda: workers_steps_per_s(args.suite, args.task, 2, args.episodes, args.length))
+    env.close()
+
+    load = os.getloadavg()
+    print(f"\n{args.suite} task {args.task}; {substeps} MuJoCo substeps per env step; ratio = env "
+          f"steps/s / (mj_step/s / {substeps}), mj_step/s measured around each row on the same "
+          f"model (single process: 1.0 = physics only; 2 workers could reach 2x one worker's). "
+          f"{os.cpu_count()} cores, load average {load[0]:.1f} at the end.\n")
+    print("| measurement | value | unit | raw mj_step/s around it | ratio to raw sim |")
+    print("|---|---|---|---|---|")
     figures = {}
-    for what, value, unit, is_rate in rows:
-        ratio = value / sim_limit if is_rate else None
-        print(f"| {what} | {value:.3g} | {unit} | {'' if ratio is None else f'{ratio:.3f}'} |")
-        figures[what] = {"value": value, "unit": unit, "ratio_to_raw_sim": ratio}
-    print(f"\n2 workers / 1 worker: {two / one:.2f}x; cores: {os.cpu_count()}")
+    for what, value, unit, is_rate, raw in rows:
+        ratio = value / (raw / substeps) if is_rate else None
+        print(f"| {what} | {value:.3g} | {unit} | {raw:.0f} | {'' if ratio is None else f'{ratio:.3f}'} |")
+        figures[what] = {"value": value, "unit": unit, "raw_mj_step_per_s": raw, "ratio_to_raw_sim": ratio}
+    print(f"\n2 workers / 1 worker: {two / one:.2f}x")
     out = {"suite": args.suite, "task": args.task, "substeps": substeps, "figures": figures,
-           "workers_speedup": two / one, "cpu_count": os.cpu_count()}
+           "workers_speedup": two / one, "cpu_count": os.cpu_count(), "loadavg": load}
     if args.out:
         with open(args.out, "w") as f:
             json.dump(out, f, indent=1)

@@ -30,7 +30,8 @@ class EAug:
     settle_steps: int = 10        # zero-action control steps (0.5 s) to let a placement settle
     penetration_tol: float = 0.002  # metres of new interpenetration that count as a collision
     max_tilt: float = 0.35        # radians (~20 deg) an object may tilt while settling
-    max_drift: float = 0.02       # metres an object may move (x, y or z) while settling
+    max_drift: float = 0.02       # metres an object may end from its placement (x, y) or from
+                                  # its unperturbed rest height (z) after settling
 
     def __post_init__(self):
         if not (0.0 <= self.magnitude <= 0.2):

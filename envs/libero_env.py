@@ -164,13 +164,17 @@ class LiberoEnv:
         zero = np.zeros(self.action_dim)
         for _ in range(SETTLE_STEPS):
             self.raw.step(zero)
+        mujoco.mj_forward(self._model, self._data)  # see step()
         self._begin_episode()
         self.last_reset_info = {"init_state_index": index, "eaug_offsets": offsets,
                                 "eaug_tries": tries, "seed": None if seed is None else int(seed)}
         return self._obs()
 
     def reset_to(self, state: np.ndarray) -> dict:
-        """Start an episode from a flattened sim state (no settle steps), e.g. to replay a demo."""
+        """Start an episode from a flattened sim state (no settle steps), e.g. to replay a demo.
+        From a state recorded at an episode start, the same actions replay bit for bit; from a
+        mid-episode state the gripper's command ramp (robosuite moves the finger command 0.01 per
+        substep toward +-1; not part of the MuJoCo state) restarts at 0, as after LIBERO's reset."""
         self._restart(state)
         self._begin_episode()
         self.last_reset_info = {"init_state_index": None, "eaug_offsets": {}, "eaug_tries": 0,
@@ -205,6 +209,10 @@ class LiberoEnv:
         if self._ended is not None:
             raise RuntimeError(f"episode already ended ({self._ended}); call reset() first")
         self.raw.step(action)
+        # After mj_step, body and site poses are those of the last substep's start; recomputing
+        # them makes observations and the success check describe the state get_state() returns
+        # (robosuite's own observations lag by that one 2 ms substep).
+        mujoco.mj_forward(self._model, self._data)
         self._t += 1
         reason = self._instability()
         if reason:
@@ -280,6 +288,11 @@ class LiberoEnv:
         return ""
 
     # ----- observations --------------------------------------------------------------------
+    def observe(self) -> dict:
+        """The observation of the current sim state (e.g. after set_state, to relabel a demo's
+        recorded states without the cost of a reset per state)."""
+        return self._obs()
+
     def _obs(self, safe: bool = True) -> dict:
         obs = {"joint_states": self.joint_states(),
                "gripper_states": self.gripper_qpos().astype(np.float32),

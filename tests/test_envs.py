@@ -108,6 +108,10 @@ def test_reset_to_round_trips_and_replays_exactly(env):
     again = env.reset_to(middle)  # mid-episode: the state round-trips
     np.testing.assert_array_equal(env.get_state(), middle)
     np.testing.assert_array_equal(again["object_states"], obs["object_states"])
+    env.reset_to(start)
+    env.set_state(middle)
+    for key, value in env.observe().items():
+        np.testing.assert_array_equal(value, obs[key], err_msg=key)
     env.reset_to(start)  # from an episode start, the same actions replay bit for bit
     np.testing.assert_array_equal([env.step(a)[0]["joint_states"] for a in actions], after)
     with pytest.raises(ValueError, match=r"state must have shape \(110,\)"):

@@ -85,13 +85,9 @@ def test_no_retry_when_retries_zero():
 
 @pytest.mark.slow
 def test_env_built_once_per_worker_and_reused():
-    jobs = [Job("libero_object", 0, init_state=i, payload="sim") for i in range(4)]
-    with WorkerPool(2, episode, timeout_s=300) as pool:
+    jobs = [Job("libero_object", 0, init_state=i, payload="sim") for i in range(3)]
+    with WorkerPool(1, episode, timeout_s=300) as pool:
         results = pool.run(jobs)
     assert all(r.ok for r in results), [r.error for r in results]
-    by_pid = {}
-    for r in results:
-        pid, env_id, t, shape = r.value
-        assert t == 3 and shape == (16,)
-        by_pid.setdefault(pid, set()).add(env_id)
-    assert all(len(ids) == 1 for ids in by_pid.values())  # one env per worker, reused
+    assert all(r.value[2:] == (3, (16,)) for r in results)
+    assert len({r.value[:2] for r in results}) == 1  # same process, same env object: reused
