@@ -50,6 +50,14 @@ def episode_data(observations, actions) -> dict[str, np.ndarray]:
     return data
 
 
+def _failure(info: dict) -> str:
+    if info.get("failure_reason"):
+        return info["failure_reason"]
+    if info.get("expert_finished"):
+        return f"expert finished after {info.get('steps')} steps without success"
+    return f"no success within {info.get('steps')} steps"
+
+
 class DemoError(RuntimeError):
     """Not enough successful expert demos for a task; the message names the task and how many."""
 
@@ -113,7 +121,7 @@ def generate_demos(
                 ok = r.ok and r.value["success"] and accepted[task_index] < shots
                 if progress:
                     why = "" if ok else (r.error.strip().splitlines()[-1] if not r.ok else
-                                         r.value["info"].get("expert_outcome", "failed"))
+                                         _failure(r.value["info"]))
                     progress(f"{spec.name} init {init_state}: {'ok' if ok else 'failed: ' + str(why)}")
                 if not ok:
                     continue

@@ -40,8 +40,10 @@ def evolve_cmd(
     name: Optional[str] = typer.Option(None, help="Run name: artifacts go to ROOT/runs/NAME (default: the config's file name)."),
     root: str = typer.Option("artifacts", help="Artifact root: a folder or an fsspec URL."),
 ) -> None:
-    """Run a SEIL evolution locally (Prefect's temporary local API; no server needed). Re-running the
-    same command resumes: finished stages come back cached."""
+    """Run a SEIL evolution locally; re-running the same command resumes it.
+
+    Uses Prefect's temporary local API (no server needed). Finished stages come back cached;
+    a stage whose artifact was deleted or overwritten re-runs, and so does everything after it."""
     from seil_core.config import ConfigError, RunConfig
 
     try:
@@ -61,6 +63,37 @@ def evolve_cmd(
                    + (f"  (cached: {', '.join(cached)})" if cached else ""))
     typer.echo(f"run folder: {summary['run_dir']}  wall {summary['wall_seconds']:.0f} s  "
                f"Prefect share {100 * summary['prefect_share']:.1f}%")
+
+
+@app.command("serve")
+def serve_cmd(
+    port: int = typer.Option(4200, help="Port of the Prefect server (UI at http://127.0.0.1:PORT)."),
+    config: Path = typer.Option(Path("configs/demo.yaml"), help="Default parameters of the evolve deployment."),
+    cron: Optional[str] = typer.Option(None, help="Schedule the evolve deployment, e.g. '0 2 * * *' (nightly)."),
+    root: str = typer.Option("artifacts", help="Artifact root (PREFECT_HOME lives under it)."),
+) -> None:
+    """Start a Prefect server on 127.0.0.1 and serve the evolve, eval and demos deployments."""
+    from seil_core.config import ConfigError, RunConfig
+
+    try:
+        default = RunConfig.from_yaml(config)
+    except ConfigError as e:
+        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(2)
+    prefect_env(root)
+    os.environ["PREFECT_API_URL"] = f"http://127.0.0.1:{port}/api"
+    from flows.serve import deployments, start_server
+
+    log = Path(os.environ["PREFECT_HOME"]) / "server.log"
+    proc = start_server(port, log)
+    typer.echo(f"Prefect UI: http://127.0.0.1:{port}  (server log: {log})")
+    try:
+        from prefect import serve
+
+        serve(*deployments(default, cron=cron))
+    finally:
+        proc.terminate()
+        proc.wait(30)
 
 
 def main() -> None:

@@ -60,8 +60,9 @@ def round_flow(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: A
         inputs={"pool": pool})))
     evals = {m: run_stage("evaluate", cfg, rd / f"eval-{m}.json", label=f"evaluate-{m} r{k}",
                           params={"model": m, "round": k}, inputs={"policy": policy}) for m in MODELS}
-    sr = {m: note(f"evaluate-{m}", *_result(f)).info["success_rate"] for m, f in evals.items()}
-    per_task = {m: json.loads(Path(rd / f"eval-{m}.json").read_text())["official"] for m in MODELS}
+    sr = {m: note(f"evaluate-{m}", *_result(f)).info["official"] for m, f in evals.items()}
+    per_task = {m: {t["task_name"]: t["success_rate"] for t in
+                    json.loads(Path(rd / f"eval-{m}.json").read_text())["official"]["tasks"]} for m in MODELS}
     history = [*history, sr["base"]]
     stop = k >= cfg.rounds or saturated(history, cfg.patience)
     next_pool = None

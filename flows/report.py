@@ -41,7 +41,7 @@ def success_table(summary: dict) -> list[dict]:
     for r in summary["rounds"]:
         row = {"round": r["round"], "SR base": round(100 * r["success_rate"]["base"], 1),
                "SR EMA": round(100 * r["success_rate"]["ema"], 1)}
-        for name, sr in sorted(r["per_task"]["base"]["per_task"].items()):
+        for name, sr in sorted(r["per_task"]["base"].items()):
             row[f"base {name[:24]}"] = round(100 * sr, 1)
         rows.append(row)
     return rows

@@ -17,7 +17,8 @@ from typing import Any, Callable
 from prefect import task
 from prefect.futures import PrefectFuture
 
-from flows.caching import Artifact, Kind, StageKeyPolicy, make_artifact, stage_key, valid_output, write_manifest
+from flows.caching import (Artifact, Kind, StageKeyPolicy, make_artifact, manifest_path, stage_key, valid_output,
+                           write_manifest)
 from seil_core.config import RunConfig
 
 
@@ -45,7 +46,8 @@ def train_body(cfg: RunConfig, out: str, pool: Artifact, round: int) -> dict:
     from seil_core.train import train
 
     ckpt = train(pool.path, out, preset=cfg.preset, steps=cfg.train_steps, seed=cfg.seed + round,
-                 resume=True, progress=False, overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay})
+                 resume=True, progress=False, overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay},
+                 threads=None if cfg.workers > 2 else 1)
     return {"checkpoint": str(ckpt)}
 
 
@@ -56,8 +58,8 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
     store = record_rollouts(
         _checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
         episodes=cfg.rollouts_per_model, eaug=EAug(magnitude=cfg.eaug_magnitude) if cfg.eaug else None,
-        round=round, workers=_half_workers(cfg), seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
-        out=out, horizon=cfg.horizon)
+        round=round, workers=_side_by_side_workers(cfg), seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
+        out=out, horizon=cfg.horizon, overwrite=True)
     metas = store.metas()
     return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
 
@@ -87,8 +89,7 @@ def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None,
         from seil_core.selector import score
 
         scored = score(selector.path, rd.path, work / "scored.zarr")
-        store = select(scored.path if hasattr(scored, "path") else scored, out, k=cfg.k,
-                       scheme=cfg.scheme, seed=cfg.seed + round)
+        store = select(scored.path, out, k=cfg.k, scheme=cfg.scheme, seed=cfg.seed + round)
     shutil.rmtree(work, ignore_errors=True)
     return {"selected": len(store)}
 
@@ -101,30 +102,35 @@ def merge_body(cfg: RunConfig, out: str, pool: Artifact, selected: Artifact) -> 
 
 
 def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int) -> dict:
+    """LIBERO's protocol on the official initial states; with `eval_eaug_magnitude` also the
+    robustness view (official states plus offsets)."""
     from envs.eaug import EAug
     from seil_core.evaluate import evaluate
 
     views = {"official": None}
     if cfg.eval_eaug_magnitude > 0:
         views["perturbed"] = EAug(magnitude=cfg.eval_eaug_magnitude)
-    result = {}
-    for view, eaug in views.items():
-        result[view] = evaluate(_checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
-                                episodes=cfg.eval_episodes, eaug=eaug, workers=_half_workers(cfg),
-                                seed=cfg.seed, horizon=cfg.horizon)
+    result = {view: evaluate(_checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
+                             episodes=cfg.eval_episodes, eaug=eaug, workers=_side_by_side_workers(cfg),
+                             seed=cfg.seed, horizon=cfg.horizon)
+              for view, eaug in views.items()}
     tmp = Path(out).with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(out)
-    return {"success_rate": result["official"]["mean_success_rate"]}
+    return {view: round_sr(r["mean_success_rate"]) for view, r in result.items()}
+
+
+def round_sr(x: float) -> float:
+    return float(f"{x:.4f}")
 
 
 def _checkpoint(policy: Artifact) -> str:
     return policy.info.get("checkpoint") or str(Path(policy.path) / "checkpoint-latest.pt")
 
 
-def _half_workers(cfg: RunConfig) -> int:
-    # Base and EMA stages run side by side, each with its own worker processes.
-    return max(1, cfg.workers // 2) if cfg.maug else cfg.workers
+def _side_by_side_workers(cfg: RunConfig) -> int:
+    # Base and EMA stages run at the same time, each with its own worker processes.
+    return max(1, cfg.workers // 2)
 
 
 @dataclass(frozen=True)
@@ -163,12 +169,30 @@ def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict
     done = valid_output(out, key)
     if done is not None:
         return done
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    _clear_stale(Path(out), key)
     started, t0 = time.time(), time.perf_counter()
     info = stage.body(cfg, out, **params, **inputs)
     artifact = make_artifact(stage.kind, out, started, time.perf_counter() - t0, **info)
     write_manifest(artifact, key)
+    _pending(Path(out)).unlink(missing_ok=True)
     return artifact
+
+
+def _pending(out: Path) -> Path:
+    return out.parent / f"{out.name}.stage.pending"
+
+
+def _clear_stale(out: Path, key: str) -> None:
+    """Before a stage body runs: keep a partial output of this very stage run (same key: a killed
+    training resumes from its checkpoint), remove anything else at the output path (another
+    config's or input's output would be resumed from or mixed in)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    pending = _pending(out)
+    same = pending.exists() and pending.read_text() == key
+    manifest_path(out).unlink(missing_ok=True)
+    if out.exists() and not same:
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    pending.write_text(key)
 
 
 def run_stage(stage_name: str, cfg: RunConfig, out: str | Path, *, label: str, params: dict | None = None,

@@ -1,0 +1,42 @@
+# Prefect deployment configuration for a process work pool (an alternative to `seil serve`, which
+# serves the same deployments from one process). From the repository root:
+#   prefect work-pool create seil --type process
+#   prefect deploy --prefect-file deploy/prefect.yaml --all
+#   prefect worker start --pool seil            # as many as you have machines (one per machine)
+# Every worker must see the same artifact root (a shared folder or an s3:// URL).
+name: seil
+prefect-version: 3.9.4
+
+pull:
+  - prefect.deployments.steps.set_working_directory:
+      directory: "{{ $SEIL_REPO }}"   # the checkout on the worker machine
+
+deployments:
+  - name: evolve
+    entrypoint: flows/evolve.py:evolve
+    description: A SEIL evolution; parameters are the run config (configs/*.yaml).
+    parameters:
+      name: nightly
+      root: artifacts
+      config:
+        suite: libero_object
+        shots: 1
+        preset: cpu
+        obs: state
+    work_pool:
+      name: seil
+      job_variables:
+        env:
+          MUJOCO_GL: egl
+          OMP_NUM_THREADS: "1"
+    schedules:
+      - cron: "0 2 * * *"
+        active: false          # switch on in the UI to evolve nightly
+  - name: eval
+    entrypoint: flows/serve.py:eval_flow
+    work_pool:
+      name: seil
+  - name: demos
+    entrypoint: flows/serve.py:demos_flow
+    work_pool:
+      name: seil

@@ -1,0 +1,103 @@
+"""The round DAG resumes: SIGKILL mid-stage, re-run, only unfinished stages run; a stale artifact
+re-runs its producer and what follows instead of being served from the cache."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = """\
+suite: libero_object
+tasks: [0]
+shots: 1
+train_steps: 20
+rounds: 1
+rollouts_per_model: 2
+k: 2
+eval_episodes: 1
+horizon: 30
+selector_epochs: 1
+workers: 2
+"""
+
+pytestmark = pytest.mark.slow
+
+
+def _evolve(tmp_path, env, **popen):
+    cmd = [str(Path(sys.executable).with_name("seil")), "evolve", "--config", str(tmp_path / "tiny.yaml"),
+           "--name", "tiny", "--root", str(tmp_path / "art")]
+    return subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True, **popen)
+
+
+def _cached(run_dir: Path) -> dict[str, bool]:
+    summary = json.loads((run_dir / "summary.json").read_text())
+    out = {name: s["cached"] for name, s in summary["run_stages"].items()}
+    for r in summary["rounds"]:
+        out |= {f"r{r['round']}:{name}": s["cached"] for name, s in r["stages"].items()}
+    return out
+
+
+def test_kill_resume_and_stale_artifact(tmp_path):
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    run_dir = tmp_path / "art" / "runs" / "tiny"
+    r0 = run_dir / "round-000"
+
+    # 1. Kill the whole process group while round 0 records rollouts (after its evaluations).
+    proc = _evolve(tmp_path, env)
+    deadline = time.monotonic() + 600
+    while not ((r0 / "eval-base.json.stage.json").exists() and (r0 / "eval-ema.json.stage.json").exists()):
+        assert proc.poll() is None, proc.stdout.read()
+        assert time.monotonic() < deadline, "round 0 evaluations never finished"
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (r0 / "selected.zarr.stage.json").exists()
+
+    # 2. The same command again: what finished comes back cached, the rest runs.
+    out, _ = _evolve(tmp_path, env).communicate(timeout=900)
+    assert "round 1: SR base" in out, out
+    cached = _cached(run_dir)
+    for stage in ("expert-demos", "train-selector", "r0:train-policy", "r0:evaluate-base", "r0:evaluate-ema"):
+        assert cached[stage], (stage, cached)
+    for stage in ("r0:select", "r0:merge-pool", "r1:train-policy", "r1:evaluate-base"):
+        assert not cached[stage], (stage, cached)
+
+    # 3. Overwrite round 0's selected demos with a foreign store (as another run writing to the
+    #    same path would): the cache must not serve it. select re-runs and restores its artifact;
+    #    merge-pool then sees the right input (identical bytes: cached, else it re-runs).
+    selected = r0 / "selected.zarr"
+    original = TrajectoryStore.open(selected).fingerprint
+    fake = TrajectoryStore.create(selected, overwrite=True)
+    src = TrajectoryStore.open(run_dir / "demos.zarr")
+    ep = src.episode(0)
+    fake.append(Episode(data=ep.data, first_frame=ep.first_frame,
+                        meta=EpisodeMeta(**{**ep.meta.model_dump(), "source": "base", "round": 0})))
+    fake_fp = fake.finalize()
+    out, _ = _evolve(tmp_path, env).communicate(timeout=900)
+    assert "round 1: SR base" in out, out
+    cached = _cached(run_dir)
+    for stage in ("expert-demos", "r0:train-policy", "r0:record-base", "r0:record-ema"):
+        assert cached[stage], (stage, cached)
+    assert not cached["r0:select"], cached
+    restored = TrajectoryStore.open(selected)
+    assert restored.fingerprint != fake_fp and restored.verify()
+    if restored.fingerprint != original:
+        assert not cached["r0:merge-pool"], cached
+
+    # 4. Delete round 1's policy: it is retrained, and its evaluations re-run on the new file.
+    import shutil
+
+    shutil.rmtree(run_dir / "round-001" / "policy")
+    out, _ = _evolve(tmp_path, env).communicate(timeout=900)
+    cached = _cached(run_dir)
+    assert not cached["r1:train-policy"] and cached["r0:merge-pool"], cached
