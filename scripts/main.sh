@@ -1,11 +1,9 @@
 #!/usr/bin/env bash
-# First README command: set up (if needed) and run the main job.
-# Until the evolution flow exists (issue 6), the main job is the most complete part that does:
-# scripted expert demos for libero_object (1 shot per task) into a trajectory store, then inspect it.
+# First README command: set up (if needed) and run the main job, a small SEIL evolution
+# (configs/demo.yaml: 4 libero_object tasks, 1 scripted demo each, cpu preset, 2 rounds).
+# Extra arguments go to `seil evolve` (e.g. --name myrun). Re-running resumes from cached stages.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
 source scripts/env.sh
-out="${SEIL_MAIN_OUT:-artifacts/demos/libero_object-1shot}"
-.venv/bin/seil demos --suite libero_object --shots 1 --out "$out" --overwrite "$@"
-.venv/bin/seil inspect "$out"
+exec .venv/bin/seil evolve --config configs/demo.yaml "$@"
