@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack, contextmanager, nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +31,7 @@ import numpy as np
 from envs.demos import episode_data
 from envs.eaug import EAug
 from envs.workers import Job, Result, WorkerPool
-from seil_core.actors import ActorSpec, PolicyError, ResolvedPolicy, actor_for, resolve_policy
+from seil_core.actors import EXPERT, ActorSpec, PolicyError, ResolvedPolicy, actor_for, resolve_policy
 
 _ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never share E_aug offsets
 _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
@@ -54,7 +54,7 @@ def policy_episode(env, job: Job) -> dict:
     reset), then the actor until success, the horizon or an unstable sim. observations[t] is what
     the actor saw before actions[t]."""
     spec: EpisodeSpec = job.payload
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     actor = actor_for(spec.actor, env)
     obs = env.reset(init_state=job.init_state, eaug=job.eaug, seed=job.seed)
     reset_info = dict(env.last_reset_info)
@@ -66,39 +66,52 @@ def policy_episode(env, job: Job) -> dict:
     observations, actions = [], []
     success, reason, act_s, t = False, "", 0.0, 0
     t_loop = time.perf_counter()
-    for t in range(1, horizon + 1):
-        t0 = time.perf_counter()
-        try:
-            action = np.asarray(actor.act(obs), dtype=np.float64)
-        except Exception as e:  # a policy bug ends this episode, not the whole run
-            reason = f"policy error: {type(e).__name__}: {e}"
-            t -= 1
-            break
-        act_s += time.perf_counter() - t0
-        if action.shape != (7,) or not np.isfinite(action).all():
-            reason = f"bad action from the policy: shape {action.shape}, finite {bool(np.isfinite(action).all())}"
-            t -= 1
-            break
-        if spec.record:
-            observations.append(obs)
-            actions.append(action)
-        obs, done, info = env.step(action)
-        if video:
-            frames.append(video(obs))
-        success = bool(info["success"])
-        if done:
-            reason = info["failure_reason"]
-            break
-    else:
-        reason = "" if success else "horizon"
+    with _inference(spec.actor):
+        for t in range(1, horizon + 1):
+            t0 = time.perf_counter()
+            try:
+                action = np.asarray(actor.act(obs), dtype=np.float64)
+            except Exception as e:  # a policy bug ends this episode, not the whole run
+                reason = f"policy error: {type(e).__name__}: {e}"
+                t -= 1
+                break
+            act_s += time.perf_counter() - t0
+            if action.shape != (7,) or not np.isfinite(action).all():
+                reason = (f"bad action from the policy: shape {action.shape}, "
+                          f"finite {bool(np.isfinite(action).all())}")
+                t -= 1
+                break
+            if spec.record:
+                observations.append(obs)
+                actions.append(action)
+            obs, done, info = env.step(action)
+            if video:
+                frames.append(video(obs))
+            success = bool(info["success"])
+            if done:
+                reason = info["failure_reason"]
+                break
+        else:
+            reason = "" if success else "horizon"
     out = {"success": success, "failure_reason": reason, "steps": t, "reset_info": reset_info,
            "first_frame": first_frame, "seconds": time.perf_counter() - t_start,
+           "cpu_seconds": time.process_time() - cpu_start,
            "loop_seconds": time.perf_counter() - t_loop, "act_seconds": act_s, "video": None}
     if spec.record and observations:
         out["data"] = episode_data(observations, actions)
     if video and len(frames) > 1:
         out["video"] = write_video(frames, spec.video_path, spec.fps)
     return out
+
+
+def _inference(actor: ActorSpec):
+    # A trained policy acts under torch.inference_mode, which skips autograd bookkeeping beyond
+    # no_grad's (measured 2.3 -> 1.5 ms per act() of the cpu preset); reference actors need no torch.
+    if actor.factory is None and actor.policy != EXPERT:
+        import torch
+
+        return torch.inference_mode()
+    return nullcontext()
 
 
 def _agentview(env, spec: EpisodeSpec) -> Callable[[dict], np.ndarray]:
@@ -265,11 +278,14 @@ def record_rollouts_many(requests: Sequence[RolloutRequest], suite: str, *,
         raise ValueError(f"first_frame_size must be an int in 8..1024 px, got {first_frame_size!r}")
     if not requests:
         raise ValueError("no rollout requested")
-    outs = [Path(r.out) for r in requests]
-    if len({o.resolve() for o in outs}) != len(outs):
-        raise ValueError(f"two rollouts write to the same store: {', '.join(map(str, outs))}")
-    for o in outs:
-        if o.exists() and not overwrite:
+    import fsspec
+
+    outs = [str(r.out) for r in requests]  # local paths or fsspec URLs, like every store
+    located = [fsspec.core.url_to_fs(o) for o in outs]
+    if len({(str(fs.protocol), root.rstrip("/")) for fs, root in located}) != len(outs):
+        raise ValueError(f"two rollouts write to the same store: {', '.join(outs)}")
+    for o, (fs, root) in zip(outs, located):
+        if fs.exists(root) and not overwrite:
             raise FileExistsError(f"{o}: already exists (pass --overwrite to replace it)")
     resolved: list[ResolvedPolicy] = [resolve_policy(r.policy, suite, ema=r.ema, tasks=tasks, obs=obs)
                                       for r in requests]

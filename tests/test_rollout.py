@@ -89,6 +89,15 @@ def test_failing_actor_recorded_with_reason_horizon(pool, tmp_path):
     np.testing.assert_array_equal(store.read_key("action"), 0)
 
 
+def test_rollouts_to_an_fsspec_url(pool):
+    url = "memory://rollout-test/r.zarr"
+    store = record_rollouts(ZeroActor, SUITE, tasks=[0], episodes=1, horizon=2, out=url, first_frame_size=32,
+                            pool=pool)
+    assert store.path == url and len(store) == 1 and store.verify()
+    with pytest.raises(FileExistsError, match="already exists"):
+        record_rollouts(ZeroActor, SUITE, tasks=[0], episodes=1, horizon=2, out=url, pool=pool)
+
+
 def test_policy_errors_end_the_episode_or_are_lost(pool, tmp_path):
     store = record_rollouts(RaisingActor, SUITE, tasks=[0], episodes=1, horizon=5, out=tmp_path / "a.zarr",
                             first_frame_size=32, pool=pool)
