@@ -31,7 +31,10 @@ ROT_SCALE = 0.5    # rad per unit of rotation action
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # gripper pointing down, fingers closing along world y
 FINGER_BELOW_EEF = 0.010  # m: fingertips reach this far below the eef site (Panda, pointing down)
 GRIPPER_MAX_WIDTH = 0.075  # m between the finger pads when fully open
+GRIPPER_FULL_OPENING = 0.08  # m: finger joint travel, both fingers (the command's range)
+GRIPPER_COMMAND_STEP = 0.25  # change of the gripper command per step (0.01 x 25 substeps)
 CLEARANCE = 0.03   # m kept between a carried object and anything it passes over
+MAX_ACTION_STEP = 0.25  # largest change of an arm action component from one step to the next
 
 Action = np.ndarray
 Program = Generator[Action, None, Any]
@@ -80,6 +83,11 @@ class Scene:
         self.model = self.sim.model._model
         self.data = self.sim.data._data
         self._geoms: dict[str, list[tuple[int, np.ndarray]]] = {}
+        self._surfaces: dict[str, list[tuple[int, np.ndarray]]] = {}
+        self.events: list[str] = []  # what the expert decided and saw, for debugging failures
+
+    def note(self, what: str) -> None:
+        self.events.append(f"t={self.env.t} {what}")
 
     # robot ------------------------------------------------------------------------------------
     def eef(self) -> np.ndarray:
@@ -90,6 +98,17 @@ class Scene:
         r = np.empty(9)
         mujoco.mju_quat2Mat(r, np.array([w, x, y, z], dtype=float))
         return r.reshape(3, 3)
+
+    def reach(self, eef_pos: np.ndarray) -> float:
+        """Shoulder-to-wrist distance with the eef at eef_pos, gripper pointing down."""
+        base = self.data.xpos[self.model.body("robot0_base").id]
+        shoulder = base + np.array([0.0, 0.0, 0.333])
+        wrist = np.asarray(eef_pos, dtype=float) + np.array([0.0, 0.0, 0.2])
+        return float(np.linalg.norm(wrist - shoulder))
+
+    def gripper_command(self) -> float:
+        """The gripper's integrated command c (robosuite's PandaGripper.current_action)."""
+        return float(np.ravel(self.raw.robots[0].gripper.current_action)[-1])
 
     def finger_width(self) -> float:
         q = self.env.gripper_qpos()
@@ -129,6 +148,17 @@ class Scene:
                  for g, v in self._collision_geoms(name)]
         return np.concatenate(parts) if parts else self.pos(name)[None]
 
+    def surface_points(self, name: str) -> np.ndarray:
+        """World points covering each collision geom's bounding box surface (<= 1 cm apart): what
+        an obstacle is made of for clearance checks (a big box's 8 corners alone would let a
+        footprint sit inside it)."""
+        if name not in self._surfaces:
+            self._surfaces[name] = [(g, _box_surface_grid(v.min(0), v.max(0)))
+                                    for g, v in self._collision_geoms(name)]
+        parts = [p @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g]
+                 for g, p in self._surfaces[name]]
+        return np.concatenate(parts) if parts else self.pos(name)[None]
+
     def aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         v = self.vertices(name)
         return v.min(0), v.max(0)
@@ -156,6 +186,19 @@ def _is_descendant(m, body: int, root: int) -> bool:
     while body != root and body != 0:
         body = m.body_parentid[body]
     return body == root
+
+
+def _box_surface_grid(lo: np.ndarray, hi: np.ndarray, spacing: float = 0.01) -> np.ndarray:
+    axes = [np.linspace(l, h, max(2, int(np.ceil((h - l) / spacing)) + 1)) for l, h in zip(lo, hi)]
+    faces = []
+    for k in range(3):
+        i, j = [a for a in range(3) if a != k]
+        gi, gj = np.meshgrid(axes[i], axes[j], indexing="ij")
+        for side in (lo[k], hi[k]):
+            f = np.empty((gi.size, 3))
+            f[:, i], f[:, j], f[:, k] = gi.ravel(), gj.ravel(), side
+            faces.append(f)
+    return np.concatenate(faces)
 
 
 def _geom_local_vertices(m, g: int) -> np.ndarray | None:
@@ -199,22 +242,55 @@ def servo(s: Scene, target: np.ndarray, yaw: float, grip: float, vmax: float = 1
 
 @dataclass
 class Hand:
-    """What the gripper is doing between primitives: its yaw and gripper command."""
+    """What the gripper is doing between primitives: its yaw and gripper command, or a finger
+    opening to hold (`width`, m: a pre-shape for tight spots)."""
     yaw: float = 0.0
     grip: float = GRIP_OPEN
+    width: float | None = None
+
+    def command(self, s: Scene) -> float:
+        """The gripper action this step. The Panda gripper's command c in [-1, 1] (fingers'
+        position target: opening 0.08 * (1 - c) / 2) integrates the action's sign, a quarter of
+        its range per step, and holds at 0: a width is reached by stepping c to it, then 0."""
+        if self.width is None:
+            return self.grip
+        diff = (1.0 - 2.0 * self.width / GRIPPER_FULL_OPENING) - s.gripper_command()
+        return 0.0 if abs(diff) <= GRIPPER_COMMAND_STEP / 2 else math.copysign(1.0, diff)
 
 
 def move_to(s: Scene, hand: Hand, target: Callable[[], np.ndarray] | np.ndarray, tol: float = 0.008,
-            timeout: int = 80, vmax: float = 1.0, rot_tol: float = 0.08) -> Program:
-    """Go to a position (fixed, or re-read every step) keeping the hand's yaw and grip."""
+            timeout: int = 80, vmax: float = 1.0, rot_tol: float = 0.08,
+            settle: float | None = None) -> Program:
+    """Go to a position (fixed, or re-read every step) keeping the hand's yaw and grip; with
+    `settle`, also wait until the hand moves less than that per step (no overshoot carried on)."""
+    last = s.eef()
     for _ in range(timeout):
         tgt = target() if callable(target) else target
-        err = np.linalg.norm(tgt - s.eef())
+        e = s.eef()
+        err = np.linalg.norm(tgt - e)
         rerr = np.linalg.norm(rot_error(rotz(hand.yaw) @ R_DOWN, s.eef_rot()))
-        if err < tol and rerr < rot_tol:
+        still = settle is None or np.linalg.norm(e - last) < settle
+        last = e
+        if err < tol and rerr < rot_tol and still:
             return True
-        yield servo(s, tgt, hand.yaw, hand.grip, vmax)
+        yield servo(s, tgt, hand.yaw, hand.command(s), vmax)
     return False
+
+
+ABORTED = "aborted"
+
+
+def guarded(prog: Program, guard: Callable[[], bool]) -> Program:
+    """Run a primitive while guard() holds; ABORTED as soon as it does not."""
+    while True:
+        if not guard():
+            prog.close()
+            return ABORTED
+        try:
+            action = next(prog)
+        except StopIteration as stop:
+            return stop.value
+        yield action
 
 
 def descend(s: Scene, hand: Hand, xy: Callable[[], np.ndarray], z: float, timeout: int = 60,
@@ -228,14 +304,14 @@ def descend(s: Scene, hand: Hand, xy: Callable[[], np.ndarray], z: float, timeou
         hist.append(e[2])
         if len(hist) > stall_steps and hist[-stall_steps - 1] - hist[-1] < stall_dz:
             return "stalled"
-        yield servo(s, np.array([*xy()[:2], z]), hand.yaw, hand.grip, vmax)
+        yield servo(s, np.array([*xy()[:2], z]), hand.yaw, hand.command(s), vmax)
     return "timeout"
 
 
 def actuate_gripper(s: Scene, hand: Hand, grip: float, hold: np.ndarray | None = None,
                     min_steps: int = 4, timeout: int = 25) -> Program:
     """Close or open the gripper in place; done once the fingers stop moving (stall detector)."""
-    hand.grip = grip
+    hand.grip, hand.width = grip, None
     hold = s.eef() if hold is None else hold
     widths = []
     for t in range(timeout):
@@ -253,7 +329,7 @@ def actuate_gripper(s: Scene, hand: Hand, grip: float, hold: np.ndarray | None =
 def hold_still(s: Scene, hand: Hand, steps: int) -> Program:
     hold = s.eef()
     for _ in range(steps):
-        yield servo(s, hold, hand.yaw, hand.grip, vmax=0.3)
+        yield servo(s, hold, hand.yaw, hand.command(s), vmax=0.3)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -265,11 +341,18 @@ class Grasp:
     point: np.ndarray     # eef position at the grasp (world)
     yaw: float            # gripper yaw
     approach_z: float     # eef height to come down from
+    width: float | None = None  # finger opening to come down with (None: fully open)
 
 
 # The open gripper seen from above, in its own frame (a: the fingers' closing axis, b: across it):
 # half-extents of the fingers and of the hand, and where they start above the eef site.
 FINGERS_HALF = (0.066, 0.013)
+FINGER_THICKNESS = 0.028  # from a finger pad's face to the finger's outer side
+RIM_PRESHAPE = 0.03       # finger opening for rim grasps: the wall plus room for error
+# The Panda's elbow straightens (joint 4 at its limit, a singularity OSC cannot leave) when the
+# wrist is ~0.76 m from the shoulder; grasps beyond COMFORT_REACH pay REACH_PENALTY per metre.
+COMFORT_REACH = 0.68
+REACH_PENALTY = 1.0
 HAND_HALF = (0.105, 0.036)
 HAND_ABOVE_EEF = 0.03
 
@@ -284,16 +367,19 @@ def extent(v: np.ndarray, u: np.ndarray) -> tuple[float, float]:
     return float(p.min()), float(p.max())
 
 
-def grasp_clearance(point: np.ndarray, yaw: float, obstacles: list[np.ndarray]) -> float:
-    """Smallest horizontal gap between the gripper coming straight down onto `point` (fingers and
-    hand as boxes, each from its lower edge up) and any obstacle vertex it could hit."""
+def grasp_clearance(point: np.ndarray, yaw: float, obstacles: list[np.ndarray],
+                    width: float | None = None) -> float:
+    """Smallest horizontal gap between the gripper coming straight down onto `point` (fingers,
+    open or pre-shaped to `width`, and hand as boxes, each from its lower edge up) and any
+    obstacle point it could hit."""
     a = closing_axis(yaw)
     b = np.array([-a[1], a[0]])
+    fingers = FINGERS_HALF if width is None else (width / 2 + FINGER_THICKNESS, FINGERS_HALF[1])
     best = np.inf
     for v in obstacles:
         rel = v[:, :2] - point[:2]
         pa, pb = np.abs(rel @ a), np.abs(rel @ b)
-        for (ha, hb), z0 in ((FINGERS_HALF, -FINGER_BELOW_EEF), (HAND_HALF, HAND_ABOVE_EEF)):
+        for (ha, hb), z0 in ((fingers, -FINGER_BELOW_EEF), (HAND_HALF, HAND_ABOVE_EEF)):
             m = v[:, 2] > point[2] + z0
             if m.any():
                 d = np.hypot(np.maximum(pa[m] - ha, 0.0), np.maximum(pb[m] - hb, 0.0))
@@ -301,8 +387,9 @@ def grasp_clearance(point: np.ndarray, yaw: float, obstacles: list[np.ndarray]) 
     return best
 
 
-def grasp_candidates(s: Scene, obj: str, hand: Hand, height_frac: float = 0.6,
-                     top_margin: float = 0.025, rim_depth: float = 0.025,
+def grasp_candidates(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None = None,
+                     height_frac: float = 0.6,
+                     top_margin: float = 0.025, rim_depths: tuple[float, ...] = (0.022, 0.016, 0.011),
                      rim_inset: float = 0.012) -> list[tuple[Grasp, float]]:
     """(grasp, penalty) pairs. Objects narrow enough in some direction are grasped through the
     body, fingers across it at any yaw that fits, shifted along the other axis if that gives room;
@@ -328,26 +415,45 @@ def grasp_candidates(s: Scene, obj: str, hand: Hand, height_frac: float = 0.6,
     if out:
         return out
     c = (lo[:2] + hi[:2]) / 2
-    for k in range(12):
-        ang = math.pi + 2 * math.pi * k / 12
+    for k in range(24):
+        ang = math.pi + 2 * math.pi * k / 24
         u = np.array([math.cos(ang), math.sin(ang)])
-        radius = extent(v, u)[1] - c @ u
-        xy = c + u * (radius - rim_inset)
+        rel = v[:, :2] - c
+        r = rel @ u
+        sector = (r > 0.6 * (extent(v, u)[1] - c @ u)) & (np.abs(rel @ np.array([-u[1], u[0]])) < 0.3 * r)
+        if sector.sum() < 3:
+            continue
+        # the rim's own height on this side (a bowl resting on something can be tilted)
+        top = v[sector, 2].max()
+        zs, rs = v[sector, 2], r[sector]
+        fit = np.polyfit(zs, rs, 1) if np.ptp(zs) > 0.005 else None
         yaw = wrap_half_turn(ang + math.pi / 2, hand.yaw)
-        z = max(hi[2] - rim_depth, lo[2] + FINGER_BELOW_EEF + 0.002)
         # prefer the side facing the robot (-x): shorter reach, the arm stays clear of the object
         pen = 0.01 * abs(yaw - hand.yaw) + 0.005 * (1 - math.cos(ang - math.pi))
-        out.append((Grasp(np.array([*xy, z]), yaw, hi[2] + 0.06), pen))
+        if toward is not None and np.linalg.norm(toward[:2] - c) > 1e-6:
+            # held by a side the carry moves along, the object swings less
+            d = (toward[:2] - c) / np.linalg.norm(toward[:2] - c)
+            pen += 0.01 * abs(u[0] * d[1] - u[1] * d[0])
+        # deeper grips hold better; shallower ones keep the hand above whatever the object is in
+        for depth in rim_depths:
+            z = max(top - depth, lo[2] + FINGER_BELOW_EEF + 0.002)
+            # the wall's mid-line r(z) (a least-squares line through its vertices on this side)
+            # at the finger pads' height: the fingers close on both faces of the wall at once
+            radius = fit[0] * (z + 0.0035) + fit[1] if fit is not None else rs.max() - rim_inset
+            out.append((Grasp(np.array([*(c + u * radius), z]), yaw, hi[2] + 0.06, width=RIM_PRESHAPE),
+                        pen + 1.0 * (rim_depths[0] - depth)))
     return out
 
 
-def grasp_for(s: Scene, obj: str, hand: Hand, enough_room: float = 0.025) -> Grasp:
+def grasp_for(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None = None,
+              enough_room: float = 0.025) -> Grasp:
     """The candidate grasp with the best room around the gripper (capped: beyond `enough_room`
     the penalties decide)."""
-    obstacles = [s.vertices(o) for o in s.object_names() if o != obj]
+    obstacles = [s.surface_points(o) for o in s.object_names() if o != obj]
     best, best_score = None, -np.inf
-    for g, pen in grasp_candidates(s, obj, hand):
-        score = min(grasp_clearance(g.point, g.yaw, obstacles), enough_room) - pen
+    for g, pen in grasp_candidates(s, obj, hand, toward):
+        score = min(grasp_clearance(g.point, g.yaw, obstacles, g.width), enough_room) - pen
+        score -= REACH_PENALTY * max(0.0, s.reach(g.point) - COMFORT_REACH)
         if score > best_score:
             best, best_score = g, score
     return best
@@ -379,14 +485,92 @@ def _segment_box_dist2d(a, b, lo, hi, n: int = 12) -> float:
     return min(_box_dist2d(a + (b - a) * t, lo, hi) for t in np.linspace(0.0, 1.0, n))
 
 
+@dataclass
+class Footprint:
+    """Something moving with the hand, seen from above: a rectangle (half-extents along the
+    fingers' closing axis and across it, at the hand's yaw) or a disc (radius), centred at
+    `offset` from the eef in xy, whose lowest point is `bottom` metres relative to the eef."""
+    bottom: float
+    half: tuple[float, float] | None = None
+    radius: float | None = None
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+
+def required_z(points: np.ndarray, obstacles: np.ndarray, yaw: float,
+               footprints: list[Footprint]) -> np.ndarray:
+    """For each eef xy in `points`, the lowest eef height keeping every footprint CLEARANCE above
+    the obstacle vertices beneath it."""
+    a = closing_axis(yaw)
+    b = np.array([-a[1], a[0]])
+    z = np.full(len(points), -np.inf)
+    if len(obstacles) == 0:
+        return z
+    for fp in footprints:
+        rel = obstacles[None, :, :2] - (points[:, None, :2] + fp.offset)
+        if fp.radius is not None:
+            inside = np.linalg.norm(rel, axis=-1) < fp.radius
+        else:
+            inside = (np.abs(rel @ a) < fp.half[0]) & (np.abs(rel @ b) < fp.half[1])
+        top = np.where(inside, obstacles[None, :, 2], -np.inf).max(axis=1)
+        z = np.maximum(z, top + CLEARANCE - fp.bottom)
+    return z
+
+
+def clear_path(s: Scene, start: np.ndarray, goal: np.ndarray, yaw: float, footprints: list[Footprint],
+               exclude: tuple[str, ...], spacing: float = 0.01, window: int = 2) -> np.ndarray:
+    """Waypoints (K, 3) from `start` to above `goal` (xy; its z is the lowest height allowed at
+    the end), straight in xy, each as low as the footprints' clearance over other objects allows."""
+    obstacles = [s.surface_points(o) for o in s.object_names() if o not in exclude]
+    obstacles = np.concatenate(obstacles) if obstacles else np.zeros((0, 3))
+    n = max(2, int(np.linalg.norm(goal[:2] - start[:2]) / spacing) + 1)
+    xy = start[:2] + (goal[:2] - start[:2]) * np.linspace(0.0, 1.0, n)[:, None]
+    z = required_z(xy, obstacles, yaw, footprints)
+    z = np.array([z[max(0, i - window):i + window + 1].max() for i in range(n)])
+    z = np.maximum(z, goal[2])
+    z[0] = max(z[0], start[2])
+    pts = np.column_stack([xy, z])
+    return np.vstack([start[None], pts])
+
+
+def follow(s: Scene, hand: Hand, path: np.ndarray, lookahead: float = 0.05, tol: float = 0.01,
+           timeout: int = 200, vmax: float = 1.0) -> Program:
+    """Pure pursuit along a polyline: aim `lookahead` metres ahead of the closest point reached."""
+    seg = np.diff(path, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    total = cum[-1]
+    progress = 0.0
+    for _ in range(timeout):
+        e = s.eef()
+        if np.linalg.norm(path[-1] - e) < tol:
+            return True
+        # closest point on the path, never going back
+        best_d, best_s = np.inf, progress
+        for i in range(len(seg)):
+            if seg_len[i] < 1e-9 or cum[i + 1] < progress - 1e-9:
+                continue
+            u = np.clip((e - path[i]) @ seg[i] / seg_len[i] ** 2, 0.0, 1.0)
+            d = np.linalg.norm(path[i] + u * seg[i] - e)
+            if d < best_d:
+                best_d, best_s = d, cum[i] + u * seg_len[i]
+        progress = max(progress, best_s)
+        at = min(progress + lookahead, total)
+        i = min(int(np.searchsorted(cum, at, side="right")) - 1, len(seg) - 1)
+        u = 0.0 if seg_len[i] < 1e-9 else (at - cum[i]) / seg_len[i]
+        yield servo(s, path[i] + u * seg[i], hand.yaw, hand.command(s), vmax)
+    return False
+
+
 # ----------------------------------------------------------------------------------------------
 # skills
 # ----------------------------------------------------------------------------------------------
 
-def pick(s: Scene, hand: Hand, obj: str, grasp: Grasp | None = None, retries: int = 1) -> Program:
-    """Approach above the object, descend, grasp, lift; True when the object came up with the hand."""
+def pick(s: Scene, hand: Hand, obj: str, toward: np.ndarray | None = None,
+         grasp: Grasp | None = None, retries: int = 1) -> Program:
+    """Approach above the object, descend, grasp, lift; True when the object came up with the hand.
+    `toward`: where it will be carried (xy), which a rim grasp takes into account."""
     for _ in range(retries + 1):
-        g = grasp or grasp_for(s, obj, hand)
+        g = grasp or grasp_for(s, obj, hand, toward)
         hand.yaw = g.yaw
         e = s.eef()
         lo, hi = s.aabb(obj)
@@ -395,19 +579,53 @@ def pick(s: Scene, hand: Hand, obj: str, grasp: Grasp | None = None, retries: in
         pre_z = max(g.approach_z, over + CLEARANCE + FINGER_BELOW_EEF)
         if e[2] < pre_z - 0.02:
             yield from move_to(s, hand, np.array([*e[:2], pre_z]), tol=0.02, timeout=40)
-        hand.grip = GRIP_OPEN
-        yield from move_to(s, hand, np.array([*g.point[:2], pre_z]), tol=0.01, timeout=100)
-        yield from descend(s, hand, lambda: g.point, g.point[2], timeout=60)
+        hand.grip, hand.width = GRIP_OPEN, g.width
+        yield from move_to(s, hand, np.array([*g.point[:2], pre_z]), tol=0.006, timeout=100, settle=0.002)
+        s.note(f"pick {obj}: grasp {np.round(g.point, 3).tolist()} yaw {g.yaw:.2f}, object at "
+               f"{np.round(s.pos(obj), 3).tolist()}")
+        r = yield from descend(s, hand, lambda: g.point, g.point[2], timeout=60)
         width = yield from actuate_gripper(s, hand, GRIP_CLOSE)
+        yield from slide_clear(s, hand, obj)
         z0_obj, z0_eef = s.pos(obj)[2], s.eef()[2]
         lift_z = z0_eef + 0.06
         yield from move_to(s, hand, np.array([*s.eef()[:2], lift_z]), tol=0.01, timeout=30, vmax=0.6)
-        held = (s.pos(obj)[2] - z0_obj) > 0.5 * (s.eef()[2] - z0_eef) and s.finger_width() > 0.002
+        held = (s.pos(obj)[2] - z0_obj) > 0.75 * (s.eef()[2] - z0_eef) and s.finger_width() > 0.002
+        s.note(f"descend {r} at z {z0_eef:.3f}, closed to {width:.4f}, held={held}")
         if held:
             return True
         yield from actuate_gripper(s, hand, GRIP_OPEN)
         grasp = None
     return False
+
+
+def slide_clear(s: Scene, hand: Hand, obj: str, max_shift: float = 0.05) -> Program:
+    """Before lifting a grasped object straight up: if something overhangs it (a bowl at the back
+    of a half-open drawer, under the cabinet's top), slide it out from under first, along the
+    floor it stands on, by the shortest shift that clears the overhang."""
+    v = s.vertices(obj)
+    c = s.pos(obj)
+    top = v[:, 2].max()
+    radius = float(np.max(np.linalg.norm(v[:, :2] - c[:2], axis=1))) + 0.01
+    pts = np.concatenate([s.surface_points(o) for o in s.object_names() if o != obj])
+    over = pts[(pts[:, 2] > top - 0.003) & (pts[:, 2] < top + 0.15)]
+    if not (np.linalg.norm(over[:, :2] - c[:2], axis=1) < radius).any():
+        return False
+    best = None
+    for k in range(16):
+        d = np.array([math.cos(2 * math.pi * k / 16), math.sin(2 * math.pi * k / 16)])
+        for shift in np.arange(0.005, max_shift + 1e-9, 0.005):
+            if not (np.linalg.norm(over[:, :2] - (c[:2] + d * shift), axis=1) < radius).any():
+                if best is None or shift < best[0]:
+                    best = (shift, d)
+                break
+    if best is None:
+        return False
+    shift, d = best
+    e = s.eef()
+    s.note(f"slide {obj} by {shift:.3f} m towards {np.round(d, 2).tolist()} (overhang)")
+    yield from move_to(s, hand, np.array([*(e[:2] + d * (shift + 0.005)), e[2] + 0.003]), tol=0.004,
+                       timeout=40, vmax=0.3)
+    return True
 
 
 def place(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], release_bottom_z: float,
@@ -421,16 +639,32 @@ def place(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], r
         return s.eef()[2] - s.aabb(obj)[0][2]
 
     gap = bottom_gap()
-    lo, hi = s.aabb(obj)
-    radius = max(hi[:2] - lo[:2]) / 2 + 0.02
-    over = obstacle_top(s, s.pos(obj)[:2], target_xy()[:2], radius, exclude=(obj,))
-    carry_z = max(s.eef()[2], over + CLEARANCE + gap, release_bottom_z + gap + 0.03)
-    yield from move_to(s, hand, np.array([*s.eef()[:2], carry_z]), tol=0.015, timeout=40)
     off = offset()
-    yield from move_to(s, hand, lambda: np.array([*(target_xy()[:2] + off[:2]), carry_z]),
-                       tol=0.01, timeout=120)
-    yield from descend(s, hand, lambda: target_xy()[:2] + off[:2], release_bottom_z + gap,
-                       timeout=60, vmax=0.4)
+    v = s.vertices(obj)
+    radius = float(np.max(np.linalg.norm(v[:, :2] - s.pos(obj)[:2], axis=1))) + 0.01
+    footprints = [Footprint(bottom=-gap, radius=radius, offset=-off[:2]),
+                  Footprint(bottom=HAND_ABOVE_EEF, half=HAND_HALF)]
+    goal = np.array([*(target_xy()[:2] + off[:2]), release_bottom_z + gap + 0.03])
+    path = clear_path(s, s.eef(), goal, hand.yaw, footprints, exclude=(obj,))
+
+    def holding() -> bool:  # the object still hangs where it was grasped (give or take a swing)
+        d = offset() - off
+        return abs(d[2]) < 0.03 and np.linalg.norm(d[:2]) < 0.07
+
+    r = yield from guarded(follow(s, hand, path, timeout=200, vmax=0.8), holding)
+    # A rim-held object can swing in the grasp on the way: aim the object, not the hand.
+    if r is not ABORTED:
+        r = yield from guarded(move_to(s, hand, lambda: np.array([*(target_xy()[:2] + offset()[:2]), goal[2]]),
+                                       tol=0.008, timeout=40, vmax=0.5), holding)
+    if r is not ABORTED:
+        r = yield from guarded(descend(s, hand, lambda: target_xy()[:2] + offset()[:2],
+                                       release_bottom_z + gap, timeout=60, vmax=0.4), holding)
+    if r is ABORTED:
+        s.note(f"place {obj}: dropped on the way (offset moved by {np.round(offset() - off, 3).tolist()})")
+        yield from actuate_gripper(s, hand, GRIP_OPEN)
+        return False
+    s.note(f"place {obj}: released at {np.round(s.pos(obj), 3).tolist()}, target "
+           f"{np.round(target_xy(), 3).tolist()}")
     yield from actuate_gripper(s, hand, GRIP_OPEN)
     e = s.eef()
     yield from move_to(s, hand, np.array([*e[:2], e[2] + 0.06]), tol=0.015, timeout=25)
@@ -457,13 +691,15 @@ def place_target(s: Scene, target: str) -> tuple[Callable[[], np.ndarray], float
     return (lambda: s.site(target)[0][:2]), bottom + 0.01, excl
 
 
-def pick_and_place(s: Scene, hand: Hand, obj: str, target: str) -> Program:
-    ok = yield from pick(s, hand, obj)
-    if not ok:
-        return False
-    xy, release_z, excl = place_target(s, target)
-    yield from place(s, hand, obj, xy, release_z, exclude=excl)
-    return True
+def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, attempts: int = 2) -> Program:
+    """Pick obj and put it on/in target; a drop on the way starts over (up to `attempts`)."""
+    for _ in range(attempts):
+        xy, release_z, excl = place_target(s, target)
+        if not (yield from pick(s, hand, obj, toward=xy())):
+            return False
+        if (yield from place(s, hand, obj, xy, release_z, exclude=excl)):
+            return True
+    return False
 
 
 def program_from_goal(s: Scene, goal: list[tuple]) -> Program:
@@ -498,25 +734,33 @@ class Expert:
         self.scene: Scene | None = None
         self.done = False
         self.outcome: Any = None
+        self._last: Action | None = None
 
     def reset(self, env) -> None:
         self.scene = Scene(env)
         self._gen = self._program(self.scene)
         self.done = False
         self.outcome = None
+        self._last = np.zeros(7)
 
     def act(self, obs_or_env=None) -> Action:
         if self._gen is None:
             raise RuntimeError("Expert.act before Expert.reset(env)")
+        a = None
         if not self.done:
             try:
-                return np.asarray(next(self._gen), dtype=np.float64)
+                a = np.asarray(next(self._gen), dtype=np.float64)
             except StopIteration as stop:
                 self.done = True
                 self.outcome = stop.value
-        s = self.scene
-        return np.array([0, 0, 0, 0, 0, 0, GRIP_OPEN], dtype=np.float64) if s is None else \
-            servo(s, s.eef(), yaw_of(s.eef_rot()), GRIP_OPEN, vmax=0.2)
+        if a is None:
+            s = self.scene
+            a = servo(s, s.eef(), yaw_of(s.eef_rot()), GRIP_OPEN, vmax=0.2)
+        # Rate-limit the arm part: smooth demos, and no jerk to shake a rim-held object loose.
+        if self._last is not None:
+            a[:6] = self._last[:6] + np.clip(a[:6] - self._last[:6], -MAX_ACTION_STEP, MAX_ACTION_STEP)
+        self._last = a
+        return a
 
 
 def expert_for(env) -> Expert:
@@ -558,5 +802,6 @@ def run_expert_episode(env, init_state, eaug=None, seed=None, record=True, max_s
         if done or (stop_on_success and success):
             break
     info = {"steps": steps, "expert_outcome": expert.outcome, "expert_finished": expert.done,
+            "expert_events": list(expert.scene.events),
             "task": env.spec.name, **{k: v for k, v in step_info.items() if k != "success"}}
     return observations, np.asarray(actions, dtype=np.float64).reshape(-1, 7), success, info
