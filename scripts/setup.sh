@@ -10,7 +10,8 @@ stamp="$VENV/.seil-setup-$key"
 [ -f "$stamp" ] && exit 0
 
 # Headless rendering for MuJoCo (EGL on Mesa's software rasteriser, OSMesa as fallback).
-apt_pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6 libglib2.0-0)
+# chromium + chromium-driver: the headless browser test of the served Prefect UI (tests/test_ui.py).
+apt_pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6 libglib2.0-0 chromium chromium-driver)
 missing=()
 for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then
