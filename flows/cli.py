@@ -90,7 +90,7 @@ def serve_cmd(
     try:
         from prefect import serve
 
-        serve(*deployments(default, cron=cron))
+        serve(*deployments(default, cron=cron, root=root))
     finally:
         proc.terminate()
         proc.wait(30)

@@ -12,6 +12,7 @@ crashed run never takes the server down, and a UI "Retry" resumes from the cache
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -68,8 +69,16 @@ def wait_healthy(api_url: str, timeout_s: float = 120.0, proc: subprocess.Popen 
     raise RuntimeError(f"prefect server at {api_url} not healthy after {timeout_s:.0f} s")
 
 
+def port_free(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket() as s:
+        return s.connect_ex((host, port)) != 0
+
+
 def start_server(port: int, log_path: Path) -> subprocess.Popen:
     """`prefect server start` on 127.0.0.1:port in a child process (its log in `log_path`)."""
+    if not port_free(port):
+        # Otherwise the health check would pass against whatever already listens there.
+        raise RuntimeError(f"port {port} on 127.0.0.1 is in use (another Prefect server?); pick another with --port")
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log = open(log_path, "ab")
     prefect_bin = Path(sys.executable).with_name("prefect")
@@ -79,13 +88,16 @@ def start_server(port: int, log_path: Path) -> subprocess.Popen:
     return proc
 
 
-def deployments(default_config: RunConfig, cron: Optional[str] = None):
-    """The three deployments; `cron` schedules the evolve deployment (e.g. nightly)."""
+def deployments(default_config: RunConfig, cron: Optional[str] = None, root: str = "artifacts"):
+    """The three deployments; `cron` schedules the evolve deployment (e.g. nightly); `root` is the
+    evolve deployment's default artifact root (made absolute: runs start in their own process)."""
     from prefect.schedules import Cron
 
     from flows.evolve import evolve
 
-    evolve_params = {"config": default_config.model_dump(), "name": "ui-demo", "root": "artifacts"}
+    if "://" not in root:
+        root = str(Path(root).resolve())
+    evolve_params = {"config": default_config.model_dump(), "name": "ui-demo", "root": root}
     return [
         evolve.to_deployment(name="evolve", parameters=evolve_params,
                              schedules=[Cron(cron)] if cron else None,
