@@ -142,6 +142,26 @@ class Scene:
             self._geoms[name] = out
         return self._geoms[name]
 
+    def body_vertices(self, body: int) -> np.ndarray:
+        """World vertices of the collision geoms attached to one body (a knob, a drawer)."""
+        m = self.model
+        parts = []
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] != body or (m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0):
+                continue
+            v = _geom_local_vertices(m, g)
+            if v is not None:
+                parts.append(v @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g])
+        return np.concatenate(parts) if parts else self.data.xpos[body][None].copy()
+
+    def joint(self, name: str) -> tuple[str, int]:
+        """The (first) joint of an articulated object or region site, and the body it moves."""
+        if name in self.raw.object_sites_dict and self.raw.object_sites_dict[name].joints:
+            joint = self.raw.object_sites_dict[name].joints[0]
+        else:
+            joint = self.raw.get_object(name).joints[0]
+        return joint, int(self.model.jnt_bodyid[self.model.joint(joint).id])
+
     def vertices(self, name: str) -> np.ndarray:
         """World-frame vertices (mesh vertices, primitive corners) of the object's collision geoms."""
         parts = [v @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g]
@@ -675,20 +695,27 @@ def place(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], r
 # goal predicates -> programs
 # ----------------------------------------------------------------------------------------------
 
+def site_owner(s: Scene, site: str) -> str | None:
+    """The object a region site belongs to (`basket_1_contain_region` -> `basket_1`)."""
+    owners = [o for o in s.raw.obj_body_id if site.startswith(o + "_")]
+    return max(owners, key=len) if owners else None
+
+
 def place_target(s: Scene, target: str) -> tuple[Callable[[], np.ndarray], float, tuple[str, ...]]:
     """Where to put an object so that On/In(target) holds: the xy to aim at (re-read every step),
-    the height to release the object's bottom at, and the objects that stop counting as obstacles."""
+    the height to release the object's bottom at (just above the surface under that xy), and the
+    objects that stop counting as obstacles."""
     if target in s.raw.obj_body_id:
-        lo, hi = s.aabb(target)
-        return (lambda: s.pos(target)[:2]), hi[2] + 0.005, (target,)
-    pos, half, _ = s.site(target)
-    parent = target.rsplit("_", 2)[0] if target.endswith("_region") else target
-    parent = next((o for o in s.object_names() if target.startswith(o + "_")), parent)
-    excl = (parent,) if parent in s.raw.obj_body_id else ()
-    bottom = pos[2] - half[2]
-    if excl:
-        bottom = max(bottom, s.aabb(parent)[0][2]) + 0.02
-    return (lambda: s.site(target)[0][:2]), bottom + 0.01, excl
+        owner, xy = target, (lambda: s.pos(target)[:2])
+    else:
+        owner, xy = site_owner(s, target), (lambda: s.site(target)[0][:2])
+    if owner is None:
+        pos, half, _ = s.site(target)
+        return xy, pos[2] - half[2] + 0.01, ()
+    pts = s.surface_points(owner)
+    near = np.linalg.norm(pts[:, :2] - xy(), axis=1) < 0.03
+    surface = pts[near, 2].max() if near.any() else s.aabb(owner)[1][2]
+    return xy, surface + 0.01, (owner,)
 
 
 def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, attempts: int = 2) -> Program:
@@ -702,6 +729,51 @@ def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, attempts: int = 
     return False
 
 
+def turn_knob(s: Scene, hand: Hand, obj: str, on: bool = True, angle: float = 1.0,
+              timeout: int = 60) -> Program:
+    """TurnOn/TurnOff: close the fingers around the knob's grip and turn the wrist about the
+    knob's hinge until LIBERO's check holds."""
+    joint, body = s.joint(obj)
+    state = s.raw.object_states_dict[obj]
+    done = (lambda: state.turn_on()) if on else (lambda: state.turn_off())
+    if done():
+        return True
+    v = s.body_vertices(body)
+    top = v[:, 2].max()
+    grip = v[v[:, 2] > top - 0.015]
+    center = s.data.xpos[body][:2].copy()
+    # fingers across the grip's narrow side
+    best = min((extent(grip, closing_axis(math.pi * k / 12))[1] - extent(grip, closing_axis(math.pi * k / 12))[0],
+                wrap_half_turn(math.pi * k / 12, hand.yaw)) for k in range(12))
+    hand.yaw = best[1]
+    hand.grip, hand.width = GRIP_OPEN, None
+    point = np.array([*center, top - 0.012])
+    s.note(f"knob {obj}: grip {np.round(point, 3).tolist()} yaw {hand.yaw:.2f}, {joint}="
+           f"{s.sim.data.get_joint_qpos(joint):.2f}")
+    e = s.eef()
+    pre = np.array([*center, max(top + 0.06, e[2] if np.linalg.norm(e[:2] - center) < 0.05 else top + 0.06)])
+    yield from move_to(s, hand, np.array([*e[:2], max(e[2], pre[2])]), tol=0.02, timeout=30)
+    yield from move_to(s, hand, pre, tol=0.006, timeout=100, settle=0.002)
+    yield from descend(s, hand, lambda: point, point[2], timeout=50)
+    yield from actuate_gripper(s, hand, GRIP_CLOSE)
+    # the hinge's axis decides which way the wrist turns
+    axis = s.data.xmat[body].reshape(3, 3) @ s.model.jnt_axis[s.model.joint(joint).id]
+    sign = (1.0 if on else -1.0) * (1.0 if axis[2] > 0 else -1.0)
+    yaw0, hold = hand.yaw, s.eef()
+    ok = False
+    for t in range(timeout):
+        if done():
+            ok = True
+            break
+        hand.yaw = yaw0 + sign * min(angle, 0.08 * (t + 1))
+        yield servo(s, hold, hand.yaw, hand.command(s), vmax=0.3)
+    s.note(f"knob {obj}: {joint}={s.sim.data.get_joint_qpos(joint):.2f}, done={ok}")
+    yield from actuate_gripper(s, hand, GRIP_OPEN)
+    e = s.eef()
+    yield from move_to(s, hand, np.array([*e[:2], e[2] + 0.05]), tol=0.015, timeout=20)
+    return ok or done()
+
+
 def program_from_goal(s: Scene, goal: list[tuple]) -> Program:
     hand = Hand(yaw=yaw_of(s.eef_rot()))
     hand.yaw = wrap_half_turn(hand.yaw, 0.0)
@@ -709,6 +781,8 @@ def program_from_goal(s: Scene, goal: list[tuple]) -> Program:
         kind, args = pred[0].lower(), pred[1:]
         if kind in ("on", "in"):
             ok = yield from pick_and_place(s, hand, args[0], args[1])
+        elif kind in ("turnon", "turnoff"):
+            ok = yield from turn_knob(s, hand, args[0], on=kind == "turnon")
         else:
             raise NotImplementedError(f"no expert primitive for predicate {pred}")
         if not ok:
