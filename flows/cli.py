@@ -38,18 +38,22 @@ def prefect_env(root: str | Path = "artifacts") -> None:
 def evolve_cmd(
     config: Path = typer.Option(..., help="Run config YAML (see configs/)."),
     name: Optional[str] = typer.Option(None, help="Run name: artifacts go to ROOT/runs/NAME (default: the config's file name)."),
-    root: str = typer.Option("artifacts", help="Artifact root: a folder or an fsspec URL."),
+    root: str = typer.Option("artifacts", help="Artifact root folder (local or a shared mount)."),
 ) -> None:
     """Run a SEIL evolution locally; re-running the same command resumes it.
 
-    Uses Prefect's temporary local API (no server needed). Finished stages come back cached;
-    a stage whose artifact was deleted or overwritten re-runs, and so does everything after it."""
+    Uses Prefect's temporary local API (no server needed). Finished stages come back cached; a
+    stage whose artifact was deleted or overwritten re-runs, and so does everything after it."""
     from seil_core.config import ConfigError, RunConfig
 
     try:
         cfg = RunConfig.from_yaml(config)
     except ConfigError as e:
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(2)
+    if "://" in root and not root.startswith("file://"):
+        typer.secho(f"error: --root {root}: evolve needs a folder (local or a shared mount); object-store "
+                    "roots work for stores (seil_core.artifacts) but not yet for runs", fg=typer.colors.RED, err=True)
         raise typer.Exit(2)
     prefect_env(root)
     from flows.evolve import evolve

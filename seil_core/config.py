@@ -68,6 +68,13 @@ class RunConfig(pydantic.BaseModel):
             raise ValueError(f"tasks must be distinct indices 0-9, got {v}")
         return sorted(v)
 
+    @pydantic.model_validator(mode="after")
+    def _selector_needs_tasks(self):
+        if self.use_selector and self.rounds > 0 and self.tasks is not None and len(self.tasks) < 2:
+            raise ValueError("use_selector needs at least 2 tasks (the selector classifies trajectories "
+                             f"by task), got tasks {self.tasks}; add tasks or set use_selector: false")
+        return self
+
     @classmethod
     def from_yaml(cls, path: str | Path) -> "RunConfig":
         """Load and validate; errors name the file and the field. A file may start from another

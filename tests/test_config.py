@@ -35,6 +35,7 @@ def test_ablation_rows_differ_only_where_named():
     ("tasks: [3, 12]", "tasks"),
     ("eaug_magnitude: 5", "eaug_magnitude"),
     ("rolouts_per_model: 10", "rolouts_per_model"),
+    ("tasks: [2]", "use_selector"),
 ])
 def test_bad_values_name_the_field(tmp_path, text, field):
     p = tmp_path / "bad.yaml"

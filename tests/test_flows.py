@@ -15,7 +15,7 @@ from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 REPO = Path(__file__).resolve().parents[1]
 TINY = """\
 suite: libero_object
-tasks: [0]
+tasks: [0, 1]
 shots: 1
 train_steps: 20
 rounds: 1
