@@ -80,6 +80,7 @@ class PoolData:
 
     @staticmethod
     def _check_keys(store: TrajectoryStore, config: PolicyConfig) -> dict[str, tuple[int, ...]]:
+        """Per-step shapes of the observation keys the config reads, checked against the pool."""
         keys = store.keys
         needed = [*config.obs_keys, "action"]
         missing = [k for k in needed if k not in keys]
@@ -99,9 +100,9 @@ class PoolData:
                 raise PolicyError(f"{store.path}: key {k!r} has per-step shape {shape} {dtype}; expected a "
                                   "1-D float vector")
             shapes[k] = tuple(shape)
-        if shapes["action"] != (config.action_dim,):
-            raise PolicyError(f"{store.path}: actions have shape {shapes['action']}; the policy predicts "
-                              f"({config.action_dim},)")
+        action = shapes.pop("action")
+        if action != (config.action_dim,):
+            raise PolicyError(f"{store.path}: actions have shape {action}; the policy predicts ({config.action_dim},)")
         return shapes
 
     @staticmethod

@@ -48,8 +48,9 @@ def _mlp(sizes: Sequence[int]) -> nn.Sequential:
 
 
 def _group_norm(channels: int) -> nn.GroupNorm:
-    # LIBERO / BAKU's batch_norm_to_group_norm: groups of 16 channels
-    return nn.GroupNorm(max(1, channels // 16), channels)
+    # BAKU's batch_norm_to_group_norm lookup: 8 channels a group up to 64 channels (64 -> 8 groups),
+    # 16 a group above (128 -> 8, 256 -> 16, 512 -> 32)
+    return nn.GroupNorm(max(1, channels // 8 if channels <= 64 else channels // 16), channels)
 
 
 class _BasicBlock(nn.Module):

@@ -12,9 +12,10 @@ Two presets share one code path (`PolicyConfig.preset(name)`):
   its min/max statistics to 0/1, i.e. no normalisation at all (LIBERO actions are already in
   [-1, 1]): `action_norm="none"`, `obs_norm="none"` here too.
 - ``cpu``: the same modules sized for a 2-core CPU: state observations (proprio token + a state
-  token from ee_states and object_states), GPT 2 layers x 128, lr 1e-3, 3000 steps, min/max-scaled
-  actions and standardised inputs (few demos: unscaled joint angles and object poses train slowly).
-  Chosen by measurement, see README / bench/train.py.
+  token from ee_states and object_states), GPT 2 layers x 128 (tokens 128), batch 64, lr 1e-3,
+  3000 steps (~35 ms a step on one core: about 2 minutes), min/max-scaled actions, standardised
+  inputs, L1 loss. Measured on 1-shot libero_object scripted demos (5 official initial states per
+  task, horizon 300): MSE gave base / EMA 44 / 16 % success, L1 50 / 62 %.
 
 Training-only fields (`TRAINING_FIELDS`) may differ between a checkpoint and a resumed run where
 they do not change the result of a step (`steps`, `checkpoint_every`, `log_every`); every other
@@ -178,7 +179,7 @@ _PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "cpu": dict(
         obs_mode="state", n_layer=2, n_head=4, n_embd=128, repr_dim=128, lang_hidden=128, image_channels=16,
-        image_size=64, action_norm="minmax", obs_norm="standard", batch_size=64, lr=1e-3, steps=3000,
+        image_size=64, action_norm="minmax", obs_norm="standard", loss="l1", batch_size=64, lr=1e-3, steps=3000,
         checkpoint_every=1000,
     ),
 }

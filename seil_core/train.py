@@ -105,11 +105,13 @@ class _Progress:
         self.enabled = enabled
         if not enabled:
             return
+        from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+        # on stderr: stdout is left to the command's result (the checkpoint path)
         self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                             TextColumn("loss {task.fields[loss]}"), TextColumn("{task.fields[rate]} samples/s"),
-                            TimeRemainingColumn())
+                            TimeRemainingColumn(), console=Console(stderr=True))
         self.task = self.bar.add_task(description, total=total, completed=start, loss="-", rate="-")
 
     def __enter__(self) -> _Progress:
@@ -162,6 +164,8 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
     except ValueError as e:  # pydantic's ValidationError is a ValueError
         raise PolicyError(f"invalid policy config (preset {preset!r}, overrides {fields}): {e}") from None
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise PolicyError(f"{out}: exists and is not a folder; out_dir must be a folder for checkpoints")
     try:
         store = TrajectoryStore.open(pool_path)
     except StoreError as e:
@@ -185,6 +189,9 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
         elif previous["step"] > config.steps:
             raise PolicyError(f"{latest}: already trained {previous['step']} steps, more than the {config.steps} "
                               "asked for; pass steps >= that, or another out_dir")
+        elif previous["seed"] != seed:
+            raise PolicyError(f"{latest}: was trained with seed {previous['seed']}, this run asks for {seed}; "
+                              "resume with the same seed or pass another out_dir")
     config = _resolve_lang(config, None)
 
     data = PoolData(store, config)
@@ -204,9 +211,6 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
     random.seed(seed)
     step, losses = 0, []
     if previous is not None:
-        if previous["seed"] != seed:
-            raise PolicyError(f"{latest}: was trained with seed {previous['seed']}, this run asks for {seed}; "
-                              "resume with the same seed or pass another out_dir")
         if previous["tasks"]["names"] != data.tasks.names:
             raise PolicyError(f"{latest}: trained on tasks {previous['tasks']['names']}, the pool now holds "
                               f"{data.tasks.names}; pass another out_dir")

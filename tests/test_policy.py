@@ -17,6 +17,15 @@ TINY = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_di
 DIMS = {"joint_states": 7, "gripper_states": 2, "ee_states": 6, "object_states": 16}
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny models: one thread is faster, and much faster on a busy 2-core machine."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def test_presets():
     paper = PolicyConfig.preset("paper")
     assert (paper.obs_mode, paper.image_size, paper.image_keys) == ("rgb", 128, ("agentview_rgb", "eye_in_hand_rgb"))
@@ -228,3 +237,18 @@ def test_load_policy_bad_files(tmp_path):
     torch.save({"format": "seil-selector", "model": {}}, other)
     with pytest.raises(PolicyError, match="not a SEIL policy checkpoint \\(format 'seil-selector'"):
         load_policy(other)
+
+
+def test_minilm_embeddings():
+    """The real all-MiniLM-L6-v2 (skipped where not installed): 384-d, unit norm, cached per text."""
+    from seil_core import language
+
+    if not language.minilm_available():
+        pytest.skip("sentence encoder not installed")
+    e = language.embed_instructions(["pick up the milk and place it in the basket",
+                                     "pick up the butter and place it in the basket",
+                                     "pick up the milk and place it in the basket"])
+    assert e.shape == (3, 384) and e.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(e, axis=1), 1, atol=1e-4)
+    assert np.array_equal(e[0], e[2]) and not np.allclose(e[0], e[1])
+    assert language._embed_one.cache_info().currsize >= 2

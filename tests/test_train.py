@@ -168,3 +168,30 @@ def test_cli(tmp_path, state_pool, monkeypatch):
     assert res.output.strip().count("\n") == 0 and res.output.startswith("error: ") and "no such store" in res.output
     res = runner.invoke(app, ["train", "--pool", state_pool, "--out", str(tmp_path / "x"), "--preset", "gpu"])
     assert res.exit_code == 2 and "unknown preset 'gpu'" in res.output
+
+
+def test_language_encoder_resolution(tmp_path, state_pool, monkeypatch):
+    """'auto' uses the sentence encoder where installed and stores its embeddings in the checkpoint
+    (the policy then needs no encoder); without it, a learned embedding per task, said in the config."""
+    import seil_core.train as train_module
+
+    seen = []
+
+    def fake_embed(instructions):
+        seen.append(list(instructions))
+        return np.stack([np.full(16, len(s), np.float32) for s in instructions])
+
+    monkeypatch.setattr(train_module, "minilm_available", lambda: True)
+    monkeypatch.setattr(train_module, "embed_instructions", fake_embed)
+    auto = {**TINY, "lang_encoder": "auto"}
+    ckpt = read_checkpoint(train(state_pool, tmp_path / "minilm", steps=2, overrides=auto, progress=False))
+    assert ckpt["config"]["lang_encoder"] == "minilm" and len(seen) == 1
+    assert torch.equal(ckpt["tasks"]["embeddings"][:, 0], torch.tensor([len(s) for s in seen[0]], dtype=torch.float32))
+    assert torch.equal(ckpt["model"]["task_embedding"], ckpt["tasks"]["embeddings"])
+    # resuming takes the embeddings from the checkpoint, even with the encoder gone
+    monkeypatch.setattr(train_module, "minilm_available", lambda: False)
+    train(state_pool, tmp_path / "minilm", steps=4, overrides=auto, progress=False)
+    assert len(seen) == 1
+    with pytest.warns(UserWarning, match="learns one embedding per task"):
+        ckpt = read_checkpoint(train(state_pool, tmp_path / "learned", steps=2, overrides=auto, progress=False))
+    assert ckpt["config"]["lang_encoder"] == "learned"
