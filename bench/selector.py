@@ -1,10 +1,12 @@
 """Selector validation accuracy on libero_object at 1 / 2 / 4 / 8 shots, image and sequence
 variants, beside the paper's table (seil-method.md, "Trajectory selector").
 
-Training demos: the first N scripted-expert demos of each task (official initial states, in order:
-the same N a `seil demos --shots N` run would give). Validation: 2 further demos per task (20 in
-all, as in the paper) from E_aug-perturbed initial states drawn with another seed. Both stores are
-generated once (if missing) and reused. Prints a markdown table; every run also goes to --json.
+Demos: scripted-expert demos from the official initial states, in order (`seil demos --shots 10`):
+the first N of each task train the N-shot selector (the same N demos `seil demos --shots N` would
+give); the last 2 of each task (20 in all, as in the paper's validation set) come from initial
+states no training set uses and are the validation set. `--val STORE` adds a second validation
+set (e.g. E_aug-perturbed demos). Stores are generated once (if missing) and reused; finished runs
+are kept in --json and skipped when the script is run again. Prints a markdown table.
 
     .venv/bin/python bench/selector.py --work /tmp/seil_bench/selector > selector.md
 """
@@ -19,29 +21,25 @@ from pathlib import Path
 PAPER = {"image": {1: 57.0, 2: 61.0, 4: 63.5, 8: 85.0}, "sequence": {1: 53.0, 2: 56.0, 4: 54.5, 8: 74.5}}
 
 
-def _demos(path: Path, shots: int, eaug: float, seed: int, workers: int) -> None:
-    if path.exists():
-        return
+def _generate(path: Path, shots: int, workers: int) -> None:
     from envs.demos import generate_demos
-    from envs.eaug import EAug
 
     t0 = time.perf_counter()
-    generate_demos("libero_object", shots, path, eaug=EAug(magnitude=eaug) if eaug else None, seed=seed,
-                   workers=workers, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    generate_demos("libero_object", shots, path, workers=workers,
+                   progress=lambda m: print(m, file=sys.stderr, flush=True))
     print(f"generated {path} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/seil_bench/selector"), help="demos, selectors, results")
-    ap.add_argument("--train", type=Path, help="store with >= max(shots) demos per task (default: WORK/train8.zarr)")
-    ap.add_argument("--val", type=Path, help="held-out demos (default: WORK/val2.zarr, 2 per task, E_aug)")
+    ap.add_argument("--demos", type=Path, help="expert demos, >= max(shots) + 2 per task (default: WORK/demos10.zarr)")
+    ap.add_argument("--val", type=Path, help="a second validation store (e.g. E_aug demos)")
     ap.add_argument("--shots", default="1,2,4,8")
     ap.add_argument("--variants", default="image,sequence")
     ap.add_argument("--epochs", type=int, default=80)
     ap.add_argument("--image-size", type=int, default=128)
     ap.add_argument("--seeds", default="0", help="comma-separated training seeds (mean reported)")
-    ap.add_argument("--eaug", type=float, default=0.03, help="E_aug magnitude of the validation demos (m)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a shared 2-core box)")
     ap.add_argument("--workers", type=int, default=1, help="simulator workers for demo generation")
     ap.add_argument("--json", type=Path, help="results file (default: WORK/results.json)")
@@ -49,7 +47,7 @@ def main() -> None:
 
     import torch
 
-    from seil_core.selector import SelectorConfig, describe, train_selector
+    from seil_core.selector import SelectorConfig, accuracy, describe, train_selector
     from seil_core.store import TrajectoryStore, write_subset
 
     torch.set_num_threads(args.threads)
@@ -58,14 +56,20 @@ def main() -> None:
     seeds = [int(s) for s in args.seeds.split(",")]
     work = args.work
     work.mkdir(parents=True, exist_ok=True)
-    train_path = args.train or work / f"train{max(shots)}.zarr"
-    val_path = args.val or work / "val2.zarr"
-    if args.train is None:
-        _demos(train_path, max(shots), 0.0, 0, args.workers)
-    if args.val is None:
-        _demos(val_path, 2, args.eaug, 7, args.workers)
-    train = TrajectoryStore.open(train_path)
-    lengths = [m.length for m in train.metas()]
+    demos_path = args.demos or work / f"demos{max(shots) + 2}.zarr"
+    if not demos_path.exists():
+        _generate(demos_path, max(shots) + 2, args.workers)
+    demos = TrajectoryStore.open(demos_path)
+    per_task: dict[int, list[int]] = {}
+    for i, m in enumerate(demos.metas()):
+        per_task.setdefault(m.task_index, []).append(i)
+    short = {t: len(ix) for t, ix in per_task.items() if len(ix) < max(shots) + 2}
+    if short:
+        raise SystemExit(f"{demos_path}: fewer than {max(shots) + 2} demos for tasks {short}")
+    val_path = work / "val_heldout.zarr"
+    if not val_path.exists():
+        write_subset(demos, sorted(i for ix in per_task.values() for i in ix[-2:]), val_path)
+    val_states = sorted({m.init_state_index for m in TrajectoryStore.open(val_path).metas()})
     out_json = args.json or work / "results.json"
     results = json.loads(out_json.read_text()) if out_json.exists() else []
     done = {(r["variant"], r["shots"], r["seed"], r["epochs"], r["image_size"]) for r in results}
@@ -74,44 +78,50 @@ def main() -> None:
         for n in shots:
             subset = work / f"train_{n}shot.zarr"
             if not subset.exists():
-                per_task = {}
-                for i, m in enumerate(train.metas()):
-                    per_task.setdefault(m.task_index, []).append(i)
-                short = {t: len(ix) for t, ix in per_task.items() if len(ix) < n}
-                if short:
-                    raise SystemExit(f"{train_path}: fewer than {n} demos for tasks {short}")
-                write_subset(train, sorted(i for ix in per_task.values() for i in ix[:n]), subset)
+                write_subset(demos, sorted(i for ix in per_task.values() for i in ix[:n]), subset)
             for seed in seeds:
                 key = (variant, n, seed, args.epochs, args.image_size)
                 if key in done:
                     continue
                 config = SelectorConfig(variant=variant, epochs=args.epochs, image_size=args.image_size, seed=seed)
-                d = describe(train_selector(subset, work / f"sel_{variant}_{n}shot_s{seed}", config, val_path=val_path))
+                out = train_selector(subset, work / f"sel_{variant}_{n}shot_s{seed}", config, val_path=val_path)
+                d = describe(out)
                 results.append({"variant": variant, "shots": n, "seed": seed, "epochs": args.epochs,
                                 "image_size": args.image_size, "train_seconds": d["train_seconds"],
                                 "train_accuracy": d["train_accuracy"], "val_accuracy": d["val_accuracy"],
-                                "val_episodes": d["val_episodes"], "threads": args.threads})
+                                "val_episodes": d["val_episodes"], "threads": args.threads,
+                                "val2_accuracy": accuracy(out, args.val) if args.val else None,
+                                "val2": str(args.val) if args.val else None})
                 out_json.write_text(json.dumps(results, indent=2))
                 print(f"{variant} {n}-shot seed {seed}: val {100 * d['val_accuracy']:.1f}% "
                       f"train {100 * d['train_accuracy']:.1f}% in {d['train_seconds']:.0f} s", file=sys.stderr, flush=True)
 
     def cell(variant: str, n: int, what: str) -> list[float]:
         return [r[what] for r in results if (r["variant"], r["shots"], r["epochs"], r["image_size"]) ==
-                (variant, n, args.epochs, args.image_size) and r["seed"] in seeds]
+                (variant, n, args.epochs, args.image_size) and r["seed"] in seeds and r.get(what) is not None]
 
-    print(f"Selector validation accuracy, libero_object, {len(TrajectoryStore.open(val_path))} held-out demos "
-          f"(E_aug {args.eaug} m), {args.epochs} epochs, {args.image_size} px, seeds {seeds}, "
-          f"{args.threads} CPU thread(s); train demos {min(lengths)}-{max(lengths)} steps\n")
-    print("| variant | shots | val acc % (ours) | paper % | train acc % | train time s |")
-    print("|---|---|---|---|---|---|")
+    def pct(values: list[float]) -> str:
+        if not values:
+            return "-"
+        spread = f" ({', '.join(f'{100 * v:.0f}' for v in values)})" if len(values) > 1 else ""
+        return f"{100 * sum(values) / len(values):.1f}{spread}"
+
+    lengths = [m.length for m in demos.metas()]
+    print(f"Selector validation accuracy on libero_object: {len(TrajectoryStore.open(val_path))} held-out scripted "
+          f"demos (official initial states {val_states}, unused in training); {args.epochs} epochs, "
+          f"{args.image_size} px, seeds {seeds}, {args.threads} CPU thread(s); demos {min(lengths)}-{max(lengths)} "
+          f"steps.{f' Second validation set: {args.val}.' if args.val else ''}\n")
+    extra = " | val 2 % " if args.val else ""
+    print(f"| variant | shots | val acc % (ours) {extra}| paper % | train acc % | train time s |")
+    print("|---|---|---|---|---|---|" + ("---|" if args.val else ""))
     for variant in variants:
         for n in shots:
-            val, tr, sec = cell(variant, n, "val_accuracy"), cell(variant, n, "train_accuracy"), cell(variant, n, "train_seconds")
-            if not val:
+            if not cell(variant, n, "val_accuracy"):
                 continue
-            spread = f" ({', '.join(f'{100 * v:.0f}' for v in val)})" if len(val) > 1 else ""
-            print(f"| {variant} | {n} | {100 * sum(val) / len(val):.1f}{spread} | {PAPER[variant][n]} | "
-                  f"{100 * sum(tr) / len(tr):.1f} | {sum(sec) / len(sec):.0f} |")
+            sec = cell(variant, n, "train_seconds")
+            second = f" | {pct(cell(variant, n, 'val2_accuracy'))}" if args.val else ""
+            print(f"| {variant} | {n} | {pct(cell(variant, n, 'val_accuracy'))}{second} | {PAPER[variant][n]} | "
+                  f"{pct(cell(variant, n, 'train_accuracy'))} | {sum(sec) / len(sec):.0f} |")
 
 
 if __name__ == "__main__":

@@ -70,7 +70,7 @@ def register(app: typer.Typer) -> None:
         holdout: int = typer.Option(0, help="Without --val: demos per task held out of training for validation."),
         image_size: int = typer.Option(128, help="First frames are resized to this size (px)."),
         pretrained: str | None = typer.Option(None, help="Local torchvision resnet18 state_dict for the image encoder."),
-        seed: int = typer.Option(0, help="Seed for initialisation, batch order and augmentation."),
+        seed: int = typer.Option(0, help="Seed for initialisation and batch order."),
     ) -> None:
         """Train the trajectory selector on expert demos (cross-entropy on their task labels)."""
         import pydantic

@@ -3,9 +3,9 @@
 Trained once on the few-shot expert demos, then frozen. Input: the trajectory's FIRST frame and its
 whole action sequence (not the video). The first frame goes through a ResNet-18 (f_image, 512-d),
 every action through an MLP (f_action_t); [f_image; f_action_t] at each step feeds a 2-layer LSTM
-(hidden 256) whose last hidden state (at the sequence's true last step: sequences are packed, not
-padded into the state) goes through an MLP to task logits. Cross-entropy on the demos' task labels,
-Adam lr 1e-3, 80 epochs (seil-method.md, "Trajectory selector"). The `sequence` variant (the paper's
+(hidden 256) whose last hidden state (read at each sequence's own last step, so padding never
+enters it) goes through an MLP to task logits. Cross-entropy on the demos' task labels, Adam
+lr 1e-3, 80 epochs (seil-method.md, "Trajectory selector"). The `sequence` variant (the paper's
 ablation) drops the image. Confidence = the softmax probability of the trajectory's OWN task.
 
 On disk a selector is a folder: `selector.pt` (weights, config, known tasks, action normalisation)
@@ -14,6 +14,7 @@ and `selector.json` (the same minus weights, plus training time and accuracies),
 from __future__ import annotations
 
 import json
+import pickle
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,9 +25,8 @@ import pydantic
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.nn.utils.rnn import pack_padded_sequence
 
-from seil_core.store import StoreError, TrajectoryStore, atomic_output, write_subset
+from seil_core.store import TrajectoryStore, atomic_output, write_subset
 
 FORMAT = "seil-selector"
 FORMAT_VERSION = 1
@@ -53,9 +53,9 @@ class SelectorConfig(pydantic.BaseModel):
     lr: float = pydantic.Field(1e-3, gt=0)  # Adam learning rate (paper: 1e-3)
     epochs: int = pydantic.Field(80, ge=1)  # passes over the demos (paper: 80)
     batch_size: int = pydantic.Field(16, ge=1)  # trajectories per step (paper: unstated)
-    random_shift: int = pydantic.Field(4, ge=0)  # train-time random shift of the first frame, px (pad+crop; ours, 0 = off)
+    grad_clip: float | None = pydantic.Field(1.0, gt=0)  # max global gradient norm (usual for LSTMs; ours, None = off)
     holdout_per_task: int = pydantic.Field(0, ge=0)  # demos per task held out for validation when no val store is given
-    seed: int = pydantic.Field(0, ge=0)  # initialisation, batch order and augmentation
+    seed: int = pydantic.Field(0, ge=0)  # initialisation and batch order
 
     @pydantic.model_validator(mode="after")
     def _pretrained_needs_image(self) -> SelectorConfig:
@@ -148,9 +148,11 @@ class TrajectorySelector(nn.Module):
         if self.image_encoder is not None:
             f_image = self.image_encoder((images - self.pixel_mean) / self.pixel_std)
             f = torch.cat([f_image[:, None].expand(-1, f.shape[1], -1), f], dim=-1)
-        packed = pack_padded_sequence(f, lengths.cpu(), batch_first=True, enforce_sorted=False)
-        _, (h_n, _) = self.lstm(packed)
-        return self.head(h_n[-1])  # top layer's state after each sequence's own last step
+        # The LSTM runs over the zero-padded batch and each sequence's state is read at its own
+        # last step: the LSTM is causal, so that state never saw the padding (the same as
+        # pack_padded_sequence, whose backward pass is ~8x slower on CPU).
+        out, _ = self.lstm(f)
+        return self.head(out[torch.arange(len(lengths)), lengths - 1])
 
 
 # -------------------------------------------------------------------- data
@@ -185,8 +187,8 @@ def _images(frames: np.ndarray, image_size: int) -> torch.Tensor:
     return x
 
 
-def _batch(trajs: _Trajectories, idx: np.ndarray, mean: np.ndarray, std: np.ndarray, image_size: int | None,
-           shift: int, rng: np.random.Generator | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+def _batch(trajs: _Trajectories, idx: np.ndarray, mean: np.ndarray, std: np.ndarray,
+           image_size: int | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     seqs = [(trajs.actions[i] - mean) / std for i in idx]
     lengths = torch.tensor([len(s) for s in seqs])
     actions = torch.zeros(len(seqs), int(lengths.max()), seqs[0].shape[1])
@@ -194,12 +196,7 @@ def _batch(trajs: _Trajectories, idx: np.ndarray, mean: np.ndarray, std: np.ndar
         actions[j, : len(s)] = torch.from_numpy(s)
     images = None
     if image_size is not None:
-        x = _images(trajs.frames[idx], image_size)
-        if shift and rng is not None:  # DrQ-style: pad by `shift` (edge pixels), crop back at a random offset
-            padded = F.pad(x, (shift,) * 4, mode="replicate")
-            offsets = rng.integers(0, 2 * shift + 1, size=(len(idx), 2))
-            x = torch.stack([padded[j, :, dy:dy + image_size, dx:dx + image_size] for j, (dy, dx) in enumerate(offsets)])
-        images = x
+        images = _images(trajs.frames[idx], image_size)
     return actions, lengths, images
 
 
@@ -223,7 +220,7 @@ class Selector:
         out = []
         for lo in range(0, len(trajs.actions), batch_size):
             idx = np.arange(lo, min(lo + batch_size, len(trajs.actions)))
-            out.append(F.softmax(self.model(*_batch(trajs, idx, self.action_mean, self.action_std, size, 0, None)), -1))
+            out.append(F.softmax(self.model(*_batch(trajs, idx, self.action_mean, self.action_std, size)), -1))
         return torch.cat(out).numpy() if out else np.zeros((0, len(self.task_names)))
 
 
@@ -259,6 +256,51 @@ def _recompute_batchnorm(encoder: ResNet18, trajs: _Trajectories, image_size: in
         bn.momentum = 0.1
 
 
+def _fit(model: TrajectorySelector, train: _Trajectories, y: torch.Tensor, mean: np.ndarray, std: np.ndarray,
+         config: SelectorConfig, progress) -> list[dict]:
+    """Cross-entropy on the task labels with Adam; returns the loss and accuracy of each epoch."""
+    rng = np.random.default_rng(config.seed)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    size = config.image_size if config.variant == "image" else None
+    history = []
+    for epoch in range(config.epochs):
+        model.train()
+        order = rng.permutation(len(y))
+        total, correct = 0.0, 0
+        for lo in range(0, len(order), config.batch_size):
+            idx = order[lo : lo + config.batch_size]
+            logits = model(*_batch(train, idx, mean, std, size))
+            loss = F.cross_entropy(logits, y[idx])
+            opt.zero_grad()
+            loss.backward()
+            if config.grad_clip is not None:
+                nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+            correct += int((logits.argmax(-1) == y[idx]).sum())
+        history.append({"epoch": epoch + 1, "loss": total / len(order), "train_accuracy": correct / len(order)})
+        if progress:
+            progress(f"epoch {epoch + 1}/{config.epochs}: loss {history[-1]['loss']:.4f}")
+    if model.image_encoder is not None:
+        _recompute_batchnorm(model.image_encoder, train, size, config.batch_size)
+    return history
+
+
+def _split(metas: list, holdout: int, where) -> tuple[list[int], list[int]]:
+    """(train, held out) episode indices: the last `holdout` demos of each task are held out."""
+    by_task: dict[str, list[int]] = {}
+    for i, m in enumerate(metas):
+        by_task.setdefault(m.task_name, []).append(i)
+    if not holdout:
+        return list(range(len(metas))), []
+    short = {n: len(ix) for n, ix in by_task.items() if len(ix) <= holdout}
+    if short:
+        raise SelectorError(f"{where}: holdout_per_task={holdout} leaves no training demo for {short} "
+                            "(demos per task); lower it or pass a validation store")
+    held = sorted(i for ix in by_task.values() for i in ix[-holdout:])
+    return sorted(set(range(len(metas))) - set(held)), held
+
+
 def train_selector(demos_path: str | Path, out_dir: str | Path, config: SelectorConfig | None = None, *,
                    val_path: str | Path | None = None, progress=None) -> Path:
     """Train a selector on the expert demos at `demos_path` and save it to the folder `out_dir`.
@@ -277,15 +319,7 @@ def train_selector(demos_path: str | Path, out_dir: str | Path, config: Selector
     if len(tasks) < 2:
         raise SelectorError(f"{demos_path}: demos of {len(tasks)} task; the selector needs at least 2 to tell apart")
     task_names = [n for _, n in tasks]
-    by_task = {n: [i for i, m in enumerate(metas) if m.task_name == n] for n in task_names}
-    train_idx, held_idx = list(range(len(metas))), []
-    if val_path is None and config.holdout_per_task:
-        short = {n: len(ix) for n, ix in by_task.items() if len(ix) <= config.holdout_per_task}
-        if short:
-            raise SelectorError(f"{demos_path}: holdout_per_task={config.holdout_per_task} leaves no training demo "
-                                f"for {short} (demos per task); lower it or pass a validation store")
-        held_idx = sorted(i for ix in by_task.values() for i in ix[-config.holdout_per_task:])
-        train_idx = sorted(set(train_idx) - set(held_idx))
+    train_idx, held_idx = _split(metas, 0 if val_path is not None else config.holdout_per_task, demos_path)
     image = config.variant == "image"
     train = _read(demos, train_idx, image)
     val, val_source = None, None
@@ -301,32 +335,11 @@ def train_selector(demos_path: str | Path, out_dir: str | Path, config: Selector
     mean, std = steps.mean(0), steps.std(0)
     std = np.where(std < 1e-6, 1.0, std).astype(np.float32)  # a constant action dimension stays 0
     torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
     model = TrajectorySelector(config, len(task_names), action_dim=steps.shape[1])
     if config.pretrained_path is not None:
         model.image_encoder.load_torchvision(config.pretrained_path)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
-    size = config.image_size if image else None
-    history = []
     t0 = time.perf_counter()
-    for epoch in range(config.epochs):
-        model.train()
-        order = rng.permutation(len(train_idx))
-        total, correct = 0.0, 0
-        for lo in range(0, len(order), config.batch_size):
-            idx = order[lo : lo + config.batch_size]
-            logits = model(*_batch(train, idx, mean, std, size, config.random_shift, rng))
-            loss = F.cross_entropy(logits, y[idx])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-            correct += int((logits.argmax(-1) == y[idx]).sum())
-        history.append({"epoch": epoch + 1, "loss": total / len(order), "train_accuracy": correct / len(order)})
-        if progress:
-            progress(f"epoch {epoch + 1}/{config.epochs}: loss {history[-1]['loss']:.4f}")
-    if model.image_encoder is not None:
-        _recompute_batchnorm(model.image_encoder, train, size, config.batch_size)
+    history = _fit(model, train, y, mean, std, config, progress)
     seconds = time.perf_counter() - t0
     model.eval()
     sel = Selector(model, config, task_names, [i for i, _ in tasks], mean.astype(np.float32), std, Path(out_dir))
@@ -345,8 +358,8 @@ def train_selector(demos_path: str | Path, out_dir: str | Path, config: Selector
     out_dir = Path(out_dir)
     with atomic_output(out_dir) as tmp:
         Path(tmp).mkdir(parents=True)
-        torch.save({"summary": summary, "state_dict": model.state_dict(),
-                    "action_mean": sel.action_mean, "action_std": sel.action_std}, Path(tmp) / "selector.pt")
+        torch.save({"summary": summary, "state_dict": model.state_dict(), "action_mean": torch.from_numpy(sel.action_mean),
+                    "action_std": torch.from_numpy(sel.action_std)}, Path(tmp) / "selector.pt")
         (Path(tmp) / "selector.json").write_text(json.dumps(summary, indent=2))
     return out_dir
 
@@ -357,9 +370,9 @@ def load_selector(selector_dir: str | Path) -> Selector:
     if not path.is_file():
         raise SelectorError(f"{selector_dir}: no selector here (missing selector.pt; train one with `seil selector train`)")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)  # our own file: numpy arrays inside
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
         summary = ckpt["summary"]
-    except (OSError, RuntimeError, KeyError, TypeError, EOFError) as e:
+    except (OSError, RuntimeError, KeyError, TypeError, EOFError, pickle.UnpicklingError) as e:
         raise SelectorError(f"{path}: unreadable selector checkpoint ({e})") from None
     if summary.get("format") != FORMAT or summary.get("format_version") != FORMAT_VERSION:
         raise SelectorError(f"{path}: format {summary.get('format')!r} v{summary.get('format_version')}; "
@@ -369,7 +382,7 @@ def load_selector(selector_dir: str | Path) -> Selector:
     model.load_state_dict(ckpt["state_dict"])
     model.eval()
     return Selector(model, config, summary["task_names"], summary["task_indices"],
-                    np.asarray(ckpt["action_mean"]), np.asarray(ckpt["action_std"]), Path(selector_dir))
+                    ckpt["action_mean"].numpy(), ckpt["action_std"].numpy(), Path(selector_dir))
 
 
 def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | Path) -> TrajectoryStore:
@@ -389,6 +402,15 @@ def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | P
     return write_subset(rollouts, indices, out_path, confidence=[float(c) for c in confidence])
 
 
+def accuracy(selector_dir: str | Path, store_path: str | Path) -> float:
+    """Fraction of the store's episodes (e.g. held-out expert demos) whose most probable task is their own."""
+    sel, store = load_selector(selector_dir), TrajectoryStore.open(store_path)
+    if not len(store):
+        raise SelectorError(f"{store_path}: no episodes to measure accuracy on")
+    trajs = _read(store, list(range(len(store))), sel.config.variant == "image")
+    return _accuracy(sel, trajs, _labels(trajs.task_names, sel.task_names, str(store_path)))
+
+
 def describe(selector_dir: str | Path) -> dict:
     """The selector's summary (selector.json) without loading the weights."""
     path = Path(selector_dir) / "selector.json"
@@ -398,4 +420,4 @@ def describe(selector_dir: str | Path) -> dict:
 
 
 __all__ = ["SelectorConfig", "SelectorError", "Selector", "TrajectorySelector", "ResNet18",
-           "train_selector", "load_selector", "score", "describe"]
+           "train_selector", "load_selector", "score", "accuracy", "describe"]
