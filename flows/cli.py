@@ -39,6 +39,8 @@ def evolve_cmd(
     config: Path = typer.Option(..., help="Run config YAML (see configs/)."),
     name: Optional[str] = typer.Option(None, help="Run name: artifacts go to ROOT/runs/NAME (default: the config's file name)."),
     root: str = typer.Option("artifacts", help="Artifact root folder (local or a shared mount)."),
+    dask_address: Optional[str] = typer.Option(None, help="Run the rounds' stages on a Dask cluster (tcp://HOST:PORT; see deploy/README.md)."),
+    dask_local: int = typer.Option(0, help="Run the rounds' stages on a local Dask cluster of N worker processes."),
 ) -> None:
     """Run a SEIL evolution locally; re-running the same command resumes it.
 
@@ -58,7 +60,7 @@ def evolve_cmd(
     prefect_env(root)
     from flows.evolve import evolve
 
-    summary = evolve(cfg, name=name or config.stem, root=root)
+    summary = evolve(cfg, name=name or config.stem, root=root, dask_address=dask_address, dask_local=dask_local)
     typer.echo("")
     for r in summary["rounds"]:
         cached = [s for s, v in r["stages"].items() if v["cached"]]

@@ -12,9 +12,11 @@ once per run on the expert demos. Every artifact lives under `<root>/runs/<name>
 from __future__ import annotations
 
 import json
+import os
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator, Optional
 
 import yaml
 from prefect import flow, get_run_logger
@@ -34,6 +36,79 @@ def saturated(history: list[float], patience: int) -> bool:
         return False
     best_before = max(history[:-patience])
     return max(history[-patience:]) <= best_before
+
+
+DASK_DAEMON_ENV = "DASK_DISTRIBUTED__WORKER__DAEMON"
+
+
+def _no_daemon_workers() -> None:
+    """Dask workers are daemonic processes by default, and a daemonic process cannot start the
+    simulator worker processes a stage needs; this turns that off for workers started from here
+    (the env var for their children, the config for the nanny in this process)."""
+    os.environ[DASK_DAEMON_ENV] = "False"
+    import dask
+
+    dask.config.set({"distributed.worker.daemon": False})
+
+
+@contextmanager
+def dask_cluster(address: Optional[str] = None, local_workers: int = 0) -> Iterator[Optional[str]]:
+    """The scheduler address the rounds' stages go to: `address` (a running cluster whose `dask
+    worker`s were started with DASK_DISTRIBUTED__WORKER__DAEMON=False, see deploy/README.md), a
+    LocalCluster of `local_workers` single-threaded worker processes for the whole run, or None
+    (no Dask: the default thread runner)."""
+    if address and local_workers:
+        raise ValueError("give a Dask scheduler address or a local cluster size, not both")
+    if not (address or local_workers):
+        yield None
+        return
+    _no_daemon_workers()
+    from distributed import Client, LocalCluster
+
+    if address:
+        with Client(address, timeout=30) as client:
+            daemonic = {w: d for w, d in client.run(_is_daemon).items() if d}
+        if daemonic:
+            raise RuntimeError(f"Dask workers {sorted(daemonic)} are daemonic and cannot start simulator "
+                               f"processes: start them with {DASK_DAEMON_ENV}=False")
+        yield address
+        return
+    # The workers report their task runs to this process's API: without PREFECT_API_URL that is the
+    # temporary local server (started now if need be), else each worker would start one of its own.
+    from prefect.settings import PREFECT_API_URL
+
+    saved = os.environ.get("PREFECT_API_URL")
+    if not PREFECT_API_URL.value():
+        from prefect.server.api.server import SubprocessASGIServer
+
+        server = SubprocessASGIServer()
+        server.start()
+        os.environ["PREFECT_API_URL"] = server.api_url
+    try:
+        with LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster:
+            yield cluster.scheduler_address
+    finally:
+        if saved is None:
+            os.environ.pop("PREFECT_API_URL", None)
+        else:
+            os.environ["PREFECT_API_URL"] = saved
+
+
+def _is_daemon() -> bool:
+    import multiprocessing
+
+    return multiprocessing.current_process().daemon
+
+
+def round_task_runner(dask_address: Optional[str] = None):
+    """The round flow's task runner: two threads (each stage starts its own worker processes), or
+    Dask at `dask_address` (each stage task runs on a Dask worker and starts its processes there)."""
+    if not dask_address:
+        return ThreadPoolTaskRunner(max_workers=2)
+    from prefect_dask import DaskTaskRunner
+
+    return DaskTaskRunner(address=dask_address)
 
 
 def _result(future) -> tuple[Artifact, bool]:
@@ -84,8 +159,11 @@ def round_flow(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: A
 
 
 @flow(name="seil-evolve", log_prints=True)
-def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts") -> dict[str, Any]:
-    """A whole SEIL run: expert demos, the selector, then rounds until the limit or saturation."""
+def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts", dask_address: Optional[str] = None,
+           dask_local: int = 0) -> dict[str, Any]:
+    """A whole SEIL run: expert demos, the selector, then rounds until the limit or saturation.
+    With `dask_address` (tcp://HOST:PORT) or `dask_local` (N worker processes) the rounds' stages
+    run on a Dask cluster (every worker must see `root`); otherwise in threads here."""
     t0 = time.time()
     artifacts = ArtifactRoot(root)
     run_dir = Path(artifacts.run_dir(name))
@@ -104,14 +182,16 @@ def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts") -> di
                                     "started": selector.started, "info": selector.info}
 
     pool, history, rounds = demos, [], []
-    for k in range(config.rounds + 1):
-        result = round_flow.with_options(flow_run_name=f"{name}-round-{k:03d}")(
-            config, str(run_dir), k, pool, selector, history)
-        rounds.append(result)
-        history.append(result["success_rate"]["base"])
-        if result["stopped"]:
-            break
-        pool = result["pool"]
+    with dask_cluster(dask_address, dask_local) as address:
+        for k in range(config.rounds + 1):
+            result = round_flow.with_options(flow_run_name=f"{name}-round-{k:03d}",
+                                             task_runner=round_task_runner(address))(
+                config, str(run_dir), k, pool, selector, history)
+            rounds.append(result)
+            history.append(result["success_rate"]["base"])
+            if result["stopped"]:
+                break
+            pool = result["pool"]
 
     summary = {"name": name, "run_dir": str(run_dir), "config": config.model_dump(),
                "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
