@@ -267,7 +267,7 @@ class TemporalAggregator:
     def step(self, chunk: np.ndarray) -> np.ndarray:
         """Record the chunk predicted now (chunk, action_dim) and return this step's action."""
         self._chunks.append((self.t, np.asarray(chunk, dtype=np.float64)))
-        rows = [c[self.t - t0] for t0, c in self._chunks if self.t - t0 < len(c)]  # oldest first
+        rows = [c[self.t - t0] for t0, c in self._chunks]  # oldest first; maxlen drops expired chunks
         w = np.exp(-self.k * np.arange(len(rows)))
         self.t += 1
         return (w[:, None] * np.stack(rows)).sum(0) / w.sum()
