@@ -29,8 +29,9 @@ def prefect_env(root: str | Path = "artifacts") -> None:
     under the artifact root (prefect creates it on import), no telemetry, a start-up timeout that
     survives a loaded 2-core machine."""
     os.environ.setdefault("PREFECT_HOME", str(Path(root).resolve() / ".prefect"))
+    Path(os.environ["PREFECT_HOME"]).mkdir(parents=True, exist_ok=True)  # its SQLite DB lives there
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "600")
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
 
