@@ -34,6 +34,7 @@ GRIPPER_MAX_WIDTH = 0.075  # m between the finger pads when fully open
 GRIPPER_FULL_OPENING = 0.08  # m: finger joint travel, both fingers (the command's range)
 GRIPPER_COMMAND_STEP = 0.25  # change of the gripper command per step (0.01 x 25 substeps)
 CLEARANCE = 0.03   # m kept between a carried object and anything it passes over
+SETTLE_AFTER_DONE = 15  # steps an episode goes on after the expert's program ends (objects settle)
 MAX_ACTION_STEP = 0.25  # largest change of an arm action component from one step to the next
 
 Action = np.ndarray
@@ -368,6 +369,7 @@ class Grasp:
 # half-extents of the fingers and of the hand, and where they start above the eef site.
 FINGERS_HALF = (0.066, 0.013)
 FINGER_THICKNESS = 0.028  # from a finger pad's face to the finger's outer side
+FINGER_HEIGHT = 0.045     # fingers reach this far above the eef site
 RIM_PRESHAPE = 0.03       # finger opening for rim grasps: the wall plus room for error
 # The Panda's elbow straightens (joint 4 at its limit, a singularity OSC cannot leave) when the
 # wrist is ~0.76 m from the shoulder; grasps beyond COMFORT_REACH pay REACH_PENALTY per metre.
@@ -434,15 +436,36 @@ def grasp_candidates(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None =
             out.append((Grasp(np.array([*xy, z]), yaw, hi[2] + 0.06), pen))
     if out:
         return out
+    # Too wide as a whole: a part narrow enough over the fingers' height (a lid knob, a neck)
+    dense = s.surface_points(obj)
+    for z in np.arange(lo[2] + FINGER_BELOW_EEF + 0.002, hi[2] - 0.008, 0.005):
+        part = dense[(dense[:, 2] > z - FINGER_BELOW_EEF) & (dense[:, 2] < z + FINGER_HEIGHT)]
+        if len(part) < 4:
+            continue
+        for k in range(12):
+            yaw = wrap_half_turn(math.pi * k / 12, hand.yaw)
+            a = closing_axis(yaw)
+            b = np.array([-a[1], a[0]])
+            alo, ahi = extent(part, a)
+            if ahi - alo > GRIPPER_MAX_WIDTH - 0.01:
+                continue
+            blo, bhi = extent(part, b)
+            xy = a * (alo + ahi) / 2 + b * (blo + bhi) / 2
+            pen = 0.01 * abs(yaw - hand.yaw) + 0.2 * (ahi - alo) + 0.1 * abs(z - (lo[2] + h * height_frac))
+            out.append((Grasp(np.array([*xy, z]), yaw, hi[2] + 0.06), pen))
+    if out:
+        return out
     c = (lo[:2] + hi[:2]) / 2
+    rim_radius = extent(v[v[:, 2] > hi[2] - 0.01], np.array([1.0, 0.0]))
+    rim_radius = (rim_radius[1] - rim_radius[0]) / 2
     for k in range(24):
         ang = math.pi + 2 * math.pi * k / 24
         u = np.array([math.cos(ang), math.sin(ang)])
         rel = v[:, :2] - c
         r = rel @ u
         sector = (r > 0.6 * (extent(v, u)[1] - c @ u)) & (np.abs(rel @ np.array([-u[1], u[0]])) < 0.3 * r)
-        if sector.sum() < 3:
-            continue
+        if sector.sum() < 3 or r[sector].max() > rim_radius + 0.015:
+            continue  # (something sticks out on this side: a mug's handle)
         # the rim's own height on this side (a bowl resting on something can be tilted)
         top = v[sector, 2].max()
         zs, rs = v[sector, 2], r[sector]
@@ -718,8 +741,58 @@ def place_target(s: Scene, target: str) -> tuple[Callable[[], np.ndarray], float
     return xy, surface + 0.01, (owner,)
 
 
+def push(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], tol: float = 0.012,
+         timeout: int = 250) -> Program:
+    """Slide an object over the table to target_xy with the closed fingers, fingertips just above
+    the surface, re-aiming behind the object every step."""
+    def aim() -> tuple[np.ndarray, np.ndarray, float]:
+        c = s.pos(obj)[:2]
+        err = target_xy() - c
+        u = err / max(np.linalg.norm(err), 1e-6)
+        back = -extent(s.vertices(obj), -u)[0] - c @ u  # the object's extent behind its center
+        return c, u, back
+
+    lo, hi = s.aabb(obj)
+    z = lo[2] + 0.004 + FINGER_BELOW_EEF
+    c, u, back = aim()
+    hand.yaw = wrap_half_turn(math.atan2(u[1], u[0]), hand.yaw)  # fingers side by side across u
+    start = c - u * (back + 0.02)
+    s.note(f"push {obj} from {np.round(c, 3).tolist()} to {np.round(target_xy(), 3).tolist()}")
+    yield from actuate_gripper(s, hand, GRIP_CLOSE)
+    e = s.eef()
+    pre_z = max(e[2], hi[2] + 0.05)
+    yield from move_to(s, hand, np.array([*e[:2], pre_z]), tol=0.02, timeout=30)
+    yield from move_to(s, hand, np.array([*start, pre_z]), tol=0.008, timeout=100, settle=0.002)
+    yield from descend(s, hand, lambda: start, z, timeout=50)
+    ok = False
+    for _ in range(timeout):
+        c, u, back = aim()
+        if np.linalg.norm(target_xy() - c) < tol:
+            ok = True
+            break
+        yield servo(s, np.array([*(c - u * (back + 0.005) + u * 0.03), z]), hand.yaw,
+                    hand.command(s), vmax=0.5)
+    s.note(f"push {obj}: ended at {np.round(s.pos(obj)[:2], 3).tolist()}, ok={ok}")
+    e = s.eef()
+    yield from move_to(s, hand, np.array([*(e[:2] - u * 0.02), e[2] + 0.05]), tol=0.015, timeout=25)
+    return ok
+
+
+def graspable(s: Scene, obj: str, hand: Hand) -> bool:
+    """Whether some top-down grasp fits the object (a plate, flat and wide, does not)."""
+    v = s.vertices(obj)
+    if np.ptp(v[:, 2]) > 0.03:
+        return True
+    return any(extent(v, closing_axis(math.pi * k / 12))[1] - extent(v, closing_axis(math.pi * k / 12))[0]
+               < GRIPPER_MAX_WIDTH - 0.01 for k in range(12))
+
+
 def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, attempts: int = 2) -> Program:
-    """Pick obj and put it on/in target; a drop on the way starts over (up to `attempts`)."""
+    """Pick obj and put it on/in target (or push it there, when it is flat and too wide to
+    grasp); a drop on the way starts over (up to `attempts`)."""
+    if not graspable(s, obj, hand):
+        xy, _, _ = place_target(s, target)
+        return (yield from push(s, hand, obj, xy))
     for _ in range(attempts):
         xy, release_z, excl = place_target(s, target)
         if not (yield from pick(s, hand, obj, toward=xy())):
@@ -863,11 +936,15 @@ def run_expert_episode(env, init_state, eaug=None, seed=None, record=True, max_s
     observations, actions = [], []
     success, step_info = False, {}
     steps = 0
+    settle = 0
     for steps in range(1, horizon + 1):
         a = expert.act(env)
         if expert.done:
-            steps -= 1
-            break
+            # what was just released may still be settling into place: watch a little longer
+            settle += 1
+            if settle > SETTLE_AFTER_DONE:
+                steps -= 1
+                break
         if record:
             observations.append(obs)
             actions.append(a)
