@@ -136,18 +136,46 @@ def test_cli(trained, tmp_path):
     assert r.exit_code == 2 and r.output.startswith("error:") and r.output.strip().count("\n") == 0, r.output
 
 
-@pytest.mark.slow
-def test_selector_learns_task_identity_from_scripted_demos(tmp_path):
-    """5 libero_object tasks, E_aug-perturbed initial states; held out: other perturbations."""
+# 5 libero_object tasks the scripted experts solve reliably under E_aug (alphabet soup, ketchup,
+# butter, milk, chocolate pudding); 3 demos each from E_aug-perturbed initial states
+LEARN = dict(suite="libero_object", shots=3, tasks=[0, 4, 6, 7, 8], eaug=0.02, seed=1, first_frame_size=64)
+
+
+@pytest.fixture(scope="module")
+def scripted_demos(request, tmp_path_factory) -> TrajectoryStore:
+    """Generated once per version of envs/ and kept in pytest's cache: the 15 episodes take 1-4 min
+    of simulation on 2 cores, the test itself well under a minute."""
+    import hashlib
+    from pathlib import Path
+
+    import envs
     from envs.demos import generate_demos
     from envs.eaug import EAug
 
-    tasks = [0, 1, 2, 3, 4]
-    train = generate_demos("libero_object", 2, tmp_path / "train.zarr", tasks=tasks, eaug=EAug(magnitude=0.03),
-                           seed=1, workers=1, first_frame_size=64)
-    val = generate_demos("libero_object", 2, tmp_path / "val.zarr", tasks=tasks, eaug=EAug(magnitude=0.03),
-                         seed=2, workers=1, first_frame_size=64)
-    config = SelectorConfig(image_size=64, epochs=30, batch_size=10)
+    h = hashlib.sha256(json.dumps(LEARN, sort_keys=True).encode())
+    for f in sorted(Path(envs.__file__).parent.glob("*.py")):
+        h.update(f.read_bytes())
+    cache = getattr(request.config, "cache", None)
+    folder = (cache.mkdir(f"seil-selector-demos-{h.hexdigest()[:16]}") if cache is not None
+              else tmp_path_factory.mktemp("demos"))
+    path = folder / "demos.zarr"
+    if not path.exists():  # generate_demos moves the store into place only once it is complete
+        kw = {k: v for k, v in LEARN.items() if k not in ("suite", "shots", "eaug")}
+        generate_demos(LEARN["suite"], LEARN["shots"], path, eaug=EAug(magnitude=LEARN["eaug"]), workers=1, **kw)
+    return TrajectoryStore.open(path)
+
+
+@pytest.mark.slow
+def test_selector_learns_task_identity_from_scripted_demos(scripted_demos, tmp_path):
+    """Trained on 2 demos per task, tested on a third from another perturbed initial state."""
+    from seil_core.store import write_subset
+
+    by_task = [scripted_demos.select(task=t) for t in LEARN["tasks"]]
+    train = write_subset(scripted_demos, [i for ix in by_task for i in ix[:2]], tmp_path / "train.zarr")
+    val = write_subset(scripted_demos, [ix[2] for ix in by_task], tmp_path / "val.zarr")
+    assert len({m.init_state_index for m in val.metas()} & {m.init_state_index for m in train.metas()}) == 0
+    assert all(m.eaug_offsets for m in scripted_demos.metas())
+    config = SelectorConfig(image_size=64, epochs=20)
     d = describe(train_selector(train.path, tmp_path / "sel", config, val_path=val.path))
     assert d["train_accuracy"] == 1.0
-    assert d["val_accuracy"] >= 0.6, d["val_accuracy"]  # chance: 0.2
+    assert d["val_accuracy"] >= 0.8, d["val_accuracy"]  # chance: 0.2 (5 tasks); P(>= 4 of 5 by chance) < 1%
