@@ -246,14 +246,16 @@ def _geom_local_vertices(m, g: int) -> np.ndarray | None:
 # servo: one action towards a pose
 # ----------------------------------------------------------------------------------------------
 
-def servo(s: Scene, target: np.ndarray, yaw: float, grip: float, vmax: float = 1.0,
-          gain: float = 1.0) -> Action:
-    """P-control towards (target position, downward gripper at `yaw`), speed-limited to vmax."""
+def servo(s: Scene, target: np.ndarray, orientation: float | np.ndarray, grip: float,
+          vmax: float = 1.0, gain: float = 1.0) -> Action:
+    """P-control towards a target position and orientation (a downward gripper's yaw, or a
+    rotation matrix), speed-limited to vmax."""
     d = (np.asarray(target, dtype=float) - s.eef()) / POS_SCALE * gain
     n = np.linalg.norm(d)
     if n > vmax:
         d *= vmax / n
-    r = np.clip(rot_error(rotz(yaw) @ R_DOWN, s.eef_rot()) / ROT_SCALE * 1.5, -1.0, 1.0)
+    r_des = orientation if np.ndim(orientation) == 2 else rotz(orientation) @ R_DOWN
+    r = np.clip(rot_error(r_des, s.eef_rot()) / ROT_SCALE * 1.5, -1.0, 1.0)
     return np.concatenate([d, r, [grip]])
 
 
@@ -268,6 +270,13 @@ class Hand:
     yaw: float = 0.0
     grip: float = GRIP_OPEN
     width: float | None = None
+    rot: np.ndarray | None = None  # a full orientation instead of pointing down at `yaw`
+
+    def orientation(self) -> float | np.ndarray:
+        return self.yaw if self.rot is None else self.rot
+
+    def rot_matrix(self) -> np.ndarray:
+        return rotz(self.yaw) @ R_DOWN if self.rot is None else self.rot
 
     def command(self, s: Scene) -> float:
         """The gripper action this step. The Panda gripper's command c in [-1, 1] (fingers'
@@ -289,12 +298,12 @@ def move_to(s: Scene, hand: Hand, target: Callable[[], np.ndarray] | np.ndarray,
         tgt = target() if callable(target) else target
         e = s.eef()
         err = np.linalg.norm(tgt - e)
-        rerr = np.linalg.norm(rot_error(rotz(hand.yaw) @ R_DOWN, s.eef_rot()))
+        rerr = np.linalg.norm(rot_error(hand.rot_matrix(), s.eef_rot()))
         still = settle is None or np.linalg.norm(e - last) < settle
         last = e
         if err < tol and rerr < rot_tol and still:
             return True
-        yield servo(s, tgt, hand.yaw, hand.command(s), vmax)
+        yield servo(s, tgt, hand.orientation(), hand.command(s), vmax)
     return False
 
 
@@ -325,7 +334,7 @@ def descend(s: Scene, hand: Hand, xy: Callable[[], np.ndarray], z: float, timeou
         hist.append(e[2])
         if len(hist) > stall_steps and hist[-stall_steps - 1] - hist[-1] < stall_dz:
             return "stalled"
-        yield servo(s, np.array([*xy()[:2], z]), hand.yaw, hand.command(s), vmax)
+        yield servo(s, np.array([*xy()[:2], z]), hand.orientation(), hand.command(s), vmax)
     return "timeout"
 
 
@@ -343,14 +352,14 @@ def actuate_gripper(s: Scene, hand: Hand, grip: float, hold: np.ndarray | None =
         moved = abs(widths[-1] - widths[0]) > 0.004
         if t >= min_steps and (moved or t >= 10) and abs(widths[-1] - widths[-4]) < 4e-4:
             break
-        yield servo(s, hold, hand.yaw, grip, vmax=0.3)
+        yield servo(s, hold, hand.orientation(), grip, vmax=0.3)
     return s.finger_width()
 
 
 def hold_still(s: Scene, hand: Hand, steps: int) -> Program:
     hold = s.eef()
     for _ in range(steps):
-        yield servo(s, hold, hand.yaw, hand.command(s), vmax=0.3)
+        yield servo(s, hold, hand.orientation(), hand.command(s), vmax=0.3)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -600,7 +609,7 @@ def follow(s: Scene, hand: Hand, path: np.ndarray, lookahead: float = 0.05, tol:
         at = min(progress + lookahead, total)
         i = min(int(np.searchsorted(cum, at, side="right")) - 1, len(seg) - 1)
         u = 0.0 if seg_len[i] < 1e-9 else (at - cum[i]) / seg_len[i]
-        yield servo(s, path[i] + u * seg[i], hand.yaw, hand.command(s), vmax)
+        yield servo(s, path[i] + u * seg[i], hand.orientation(), hand.command(s), vmax)
     return False
 
 
@@ -770,7 +779,7 @@ def push(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], to
         if np.linalg.norm(target_xy() - c) < tol:
             ok = True
             break
-        yield servo(s, np.array([*(c - u * (back + 0.005) + u * 0.03), z]), hand.yaw,
+        yield servo(s, np.array([*(c - u * (back + 0.005) + u * 0.03), z]), hand.orientation(),
                     hand.command(s), vmax=0.5)
     s.note(f"push {obj}: ended at {np.round(s.pos(obj)[:2], 3).tolist()}, ok={ok}")
     e = s.eef()
@@ -839,7 +848,7 @@ def turn_knob(s: Scene, hand: Hand, obj: str, on: bool = True, angle: float = 1.
             ok = True
             break
         hand.yaw = yaw0 + sign * min(angle, 0.08 * (t + 1))
-        yield servo(s, hold, hand.yaw, hand.command(s), vmax=0.3)
+        yield servo(s, hold, hand.orientation(), hand.command(s), vmax=0.3)
     s.note(f"knob {obj}: {joint}={s.sim.data.get_joint_qpos(joint):.2f}, done={ok}")
     yield from actuate_gripper(s, hand, GRIP_OPEN)
     e = s.eef()
@@ -847,15 +856,103 @@ def turn_knob(s: Scene, hand: Hand, obj: str, on: bool = True, angle: float = 1.
     return ok or done()
 
 
+def operate_drawer(s: Scene, hand: Hand, region: str, opening: bool = True,
+                   timeout: int = 120) -> Program:
+    """Open (or close) a sliding drawer by its handle: the gripper horizontal, pointing into the
+    drawer with the fingers closing vertically on the handle's bar, pulls (or, closed, pushes)
+    along the slide until LIBERO's Open/Close check holds."""
+    state = s.raw.object_states_dict[region]
+    check = state.is_open if opening else state.is_close
+    if check():
+        return True
+    joint, body = s.joint(region)
+    jid = s.model.joint(joint).id
+    art = s.raw.get_object(state.parent_name).object_properties["articulation"]
+    q_open, q_close = np.mean(art["default_open_ranges"]), np.mean(art["default_close_ranges"])
+    axis = s.data.xmat[body].reshape(3, 3) @ s.model.jnt_axis[jid]
+    front = np.sign(q_open - q_close) * np.array([axis[0], axis[1], 0.0])
+    front /= np.linalg.norm(front)
+    # the handle: the drawer's geom farthest out front
+    geoms = [g for g in range(s.model.ngeom) if s.model.geom_bodyid[g] == body
+             and (s.model.geom_contype[g] or s.model.geom_conaffinity[g])]
+    handle = max(geoms, key=lambda g: s.data.geom_xpos[g] @ front)
+    grip_at = s.data.geom_xpos[handle].copy()
+    z_e = -front
+    rots = []
+    for up in (1.0, -1.0):
+        # opening: fingers close vertically on the bar; closing: the closed fingers push, the
+        # hand lying flat along the cabinet's face (clear of the table below a bottom drawer)
+        y_e = np.array([0.0, 0.0, up]) if opening else up * np.cross([0.0, 0.0, 1.0], z_e)
+        rots.append(np.column_stack([np.cross(y_e, z_e), y_e, z_e]))
+    hand.rot = min(rots, key=lambda r: np.linalg.norm(rot_error(r, s.eef_rot())))
+    q0 = s.sim.data.get_joint_qpos(joint)
+    travel = abs((q_open if opening else q_close) - q0) + 0.02
+    s.note(f"drawer {region}: {'open' if opening else 'close'} {joint}={q0:.3f}, handle at "
+           f"{np.round(grip_at, 3).tolist()}, front {np.round(front, 2).tolist()}")
+    pre = grip_at + front * 0.10
+    e = s.eef()
+    yield from move_to(s, hand, np.array([*pre[:2], max(e[2], pre[2] + 0.05)]), tol=0.02, timeout=80)
+    if opening:
+        hand.grip, hand.width = GRIP_OPEN, None
+    else:
+        yield from actuate_gripper(s, hand, GRIP_CLOSE)
+    yield from move_to(s, hand, pre, tol=0.008, timeout=60, settle=0.002)
+    # fingers around the bar (opening), or the fingertips on it (closing)
+    reach_in = grip_at if opening else grip_at + front * 0.012
+    yield from move_to(s, hand, reach_in, tol=0.006, timeout=60, vmax=0.3)
+    if opening:
+        yield from actuate_gripper(s, hand, GRIP_CLOSE)
+    start = s.eef()
+    direction = front if opening else -front
+    ok = False
+    for t in range(timeout):
+        if check():
+            ok = True
+            break
+        goal = start + direction * min(travel, 0.006 * (t + 1) + 0.01)
+        yield servo(s, goal, hand.orientation(), hand.command(s), vmax=0.5)
+    s.note(f"drawer {region}: {joint}={s.sim.data.get_joint_qpos(joint):.3f}, ok={ok}")
+    if opening:
+        yield from actuate_gripper(s, hand, GRIP_OPEN)
+    e = s.eef()
+    yield from move_to(s, hand, e + front * 0.06, tol=0.015, timeout=25)
+    hand.rot = None
+    e = s.eef()
+    yield from move_to(s, hand, e + np.array([0.0, 0.0, 0.08]), tol=0.02, timeout=40)
+    return ok or check()
+
+
+def articulated_region(s: Scene, name: str) -> bool:
+    site = s.raw.object_sites_dict.get(name)
+    return site is not None and bool(getattr(site, "joints", None))
+
+
+def plan_from_goal(s: Scene, goal: list[tuple]) -> list[tuple]:
+    """The goal predicates as an ordered list of steps: a closed drawer something must go into
+    is opened first, and closing comes after everything put inside."""
+    steps, closing = [], []
+    for pred in goal:
+        kind, args = pred[0].lower(), pred[1:]
+        if kind == "close":
+            closing.append(("close", args[0]))
+            continue
+        if kind == "in" and articulated_region(s, args[1]) and not s.raw.object_states_dict[args[1]].is_open():
+            steps.append(("open", args[1]))
+        steps.append((kind, *args))
+    return steps + closing
+
+
 def program_from_goal(s: Scene, goal: list[tuple]) -> Program:
     hand = Hand(yaw=yaw_of(s.eef_rot()))
     hand.yaw = wrap_half_turn(hand.yaw, 0.0)
-    for pred in goal:
+    for pred in plan_from_goal(s, goal):
         kind, args = pred[0].lower(), pred[1:]
         if kind in ("on", "in"):
             ok = yield from pick_and_place(s, hand, args[0], args[1])
         elif kind in ("turnon", "turnoff"):
             ok = yield from turn_knob(s, hand, args[0], on=kind == "turnon")
+        elif kind in ("open", "close") and articulated_region(s, args[0]):
+            ok = yield from operate_drawer(s, hand, args[0], opening=kind == "open")
         else:
             raise NotImplementedError(f"no expert primitive for predicate {pred}")
         if not ok:
