@@ -5,9 +5,10 @@ tasks: [0, 1, 2, 3]
 shots: 1
 obs: state
 preset: cpu
+train_steps: 2000
 rounds: 2
 patience: 2
-rollouts_per_model: 6
+rollouts_per_model: 5
 k: 4
 scheme: ascending
 eaug: true
@@ -16,7 +17,7 @@ maug: true
 use_selector: true
 selector_variant: image
 selector_epochs: 30
-eval_episodes: 10
+eval_episodes: 8
 # OpenVLA's libero_object limit is 280 steps; the scripted demos take ~150-250. The paper-protocol
 # configs keep LIBERO's 600.
 horizon: 300

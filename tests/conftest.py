@@ -3,7 +3,12 @@
 Plain functions, no pytest import: the kill test's child process imports this module too."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
+
+# Tests that start Prefect's temporary API do so on a loaded machine (see scripts/env.sh).
+os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "600")
 
 from seil_core.store import Episode, EpisodeMeta
 
