@@ -6,10 +6,7 @@ from typing import Optional
 
 import typer
 
-
-def _fail(message: str) -> None:
-    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
-    raise typer.Exit(2)
+from seil_core.cli import _fail
 
 
 def parse_tasks(value: Optional[str]) -> Optional[list]:
