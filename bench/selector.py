@@ -74,6 +74,15 @@ def main() -> None:
     results = json.loads(out_json.read_text()) if out_json.exists() else []
     done = {(r["variant"], r["shots"], r["seed"], r["epochs"], r["image_size"]) for r in results}
 
+    if args.val:  # runs finished before this second validation set was given: score their saved selectors
+        for r in results:
+            if r.get("val2") != str(args.val):
+                sel = work / f"sel_{r['variant']}_{r['shots']}shot_s{r['seed']}"
+                config = describe(sel)["config"] if (sel / "selector.json").exists() else {}
+                if (config.get("epochs"), config.get("image_size")) == (r["epochs"], r["image_size"]):
+                    r["val2_accuracy"], r["val2"] = accuracy(sel, args.val), str(args.val)
+        out_json.write_text(json.dumps(results, indent=2))
+
     for variant in variants:
         for n in shots:
             subset = work / f"train_{n}shot.zarr"
@@ -111,7 +120,7 @@ def main() -> None:
           f"demos (official initial states {val_states}, unused in training); {args.epochs} epochs, "
           f"{args.image_size} px, seeds {seeds}, {args.threads} CPU thread(s); demos {min(lengths)}-{max(lengths)} "
           f"steps.{f' Second validation set: {args.val}.' if args.val else ''}\n")
-    extra = " | val 2 % " if args.val else ""
+    extra = f"| {args.val.name} % " if args.val else ""
     print(f"| variant | shots | val acc % (ours) {extra}| paper % | train acc % | train time s |")
     print("|---|---|---|---|---|---|" + ("---|" if args.val else ""))
     for variant in variants:
