@@ -78,8 +78,7 @@ class Scene:
 
     def __init__(self, env):
         self.env = env
-        raw = env.raw
-        self.raw = getattr(raw, "env", raw) if not hasattr(raw, "obj_body_id") else raw
+        self.raw = env.raw  # the LIBERO problem env (robosuite MujocoEnv)
         self.sim = self.raw.sim
         self.model = self.sim.model._model
         self.data = self.sim.data._data
@@ -123,9 +122,6 @@ class Scene:
         if name in self.raw.obj_body_id:
             return self.data.xpos[self.body_id(name)].copy()
         return self.site(name)[0]
-
-    def rot(self, name: str) -> np.ndarray:
-        return self.data.xmat[self.body_id(name)].reshape(3, 3).copy()
 
     def _collision_geoms(self, name: str) -> list[tuple[int, np.ndarray]]:
         """(geom id, vertices in the geom's frame) of the object's collision geoms."""
@@ -189,15 +185,9 @@ class Scene:
         sid = self.model.site(name).id
         pos = self.data.site_xpos[sid].copy()
         mat = self.data.site_xmat[sid].reshape(3, 3).copy()
-        obj = self.raw.object_sites_dict.get(name)
-        size = np.asarray(getattr(obj, "size", None) if obj is not None else None or self.model.site_size[sid])
-        return pos, np.abs(mat @ np.asarray(size, dtype=float)), mat
-
-    def joint_qpos(self, name: str) -> float:
-        """The first joint of an articulated object (drawer slide, door hinge, knob)."""
-        obj = self.raw.get_object(name) if name in self.raw.objects_dict or name in self.raw.fixtures_dict else None
-        joints = obj.joints if obj is not None else self.raw.object_sites_dict[name].joints
-        return float(self.sim.data.get_joint_qpos(joints[0]))
+        size = getattr(self.raw.object_sites_dict.get(name), "size", None)
+        size = np.asarray(self.model.site_size[sid] if size is None else size, dtype=float)
+        return pos, np.abs(mat @ size), mat
 
     def object_names(self) -> list[str]:
         return list(self.raw.obj_body_id)
@@ -356,12 +346,6 @@ def actuate_gripper(s: Scene, hand: Hand, grip: float, hold: np.ndarray | None =
     return s.finger_width()
 
 
-def hold_still(s: Scene, hand: Hand, steps: int) -> Program:
-    hold = s.eef()
-    for _ in range(steps):
-        yield servo(s, hold, hand.orientation(), hand.command(s), vmax=0.3)
-
-
 # ----------------------------------------------------------------------------------------------
 # grasp planning
 # ----------------------------------------------------------------------------------------------
@@ -464,6 +448,9 @@ def grasp_candidates(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None =
             out.append((Grasp(np.array([*xy, z]), yaw, hi[2] + 0.06), pen))
     if out:
         return out
+    out = handle_grasps(dense, hand)
+    if out:
+        return out
     c = (lo[:2] + hi[:2]) / 2
     rim_radius = extent(v[v[:, 2] > hi[2] - 0.01], np.array([1.0, 0.0]))
     rim_radius = (rim_radius[1] - rim_radius[0]) / 2
@@ -494,6 +481,41 @@ def grasp_candidates(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None =
             radius = fit[0] * (z + 0.0035) + fit[1] if fit is not None else rs.max() - rim_inset
             out.append((Grasp(np.array([*(c + u * radius), z]), yaw, hi[2] + 0.06, width=RIM_PRESHAPE),
                         pen + 1.0 * (rim_depths[0] - depth)))
+    return out
+
+
+def handle_grasps(pts: np.ndarray, hand: Hand) -> list[tuple[Grasp, float]]:
+    """A lidded object too wide to grasp (a moka pot) by its handle: what sticks out sideways
+    beyond the body, gripped across near its top, fingers closing tangentially."""
+    lo, hi = pts.min(0), pts.max(0)
+    base = pts[pts[:, 2] < lo[2] + 0.02]
+    c = base[:, :2].mean(0)
+    r = np.linalg.norm(pts[:, :2] - c, axis=1)
+    r_body = float(np.percentile(np.linalg.norm(base[:, :2] - c, axis=1), 95))
+    top = pts[pts[:, 2] > hi[2] - 0.015]
+    if not (np.linalg.norm(top[:, :2] - c, axis=1) < 0.4 * r_body).any():
+        return []  # an open top (a mug, a bowl): the rim is the better grip
+    body_top = pts[r <= r_body + 0.01, 2].max()
+    out_pts = pts[r > r_body + 0.02]
+    if len(out_pts) < 4:
+        return []
+    u = out_pts[:, :2].mean(0) - c
+    u /= np.linalg.norm(u)
+    a = np.array([-u[1], u[0]])  # closing axis: across the handle's plane
+    yaw = wrap_half_turn(math.atan2(a[1], a[0]) + math.pi / 2, hand.yaw)
+    out = []
+    for z in np.arange(out_pts[:, 2].max() - 0.012, np.median(out_pts[:, 2]), -0.005):
+        band = out_pts[(out_pts[:, 2] > z - FINGER_BELOW_EEF) & (out_pts[:, 2] < z + FINGER_HEIGHT)]
+        if len(band) < 4:
+            continue
+        alo, ahi = extent(band, a)
+        if ahi - alo > GRIPPER_MAX_WIDTH - 0.02:
+            continue
+        radial = band[:, :2] @ u - c @ u
+        xy = c + u * (radial.max() - 0.012) + a * ((alo + ahi) / 2 - c @ a)
+        # the hand (HAND_ABOVE_EEF up) must pass over the body's top beside the handle
+        pen = 0.3 * max(0.0, body_top + 0.005 - (z + HAND_ABOVE_EEF)) + 0.1 * (out_pts[:, 2].max() - z)
+        out.append((Grasp(np.array([*xy, z]), yaw, hi[2] + 0.06), pen))
     return out
 
 
@@ -623,6 +645,9 @@ def pick(s: Scene, hand: Hand, obj: str, toward: np.ndarray | None = None,
     `toward`: where it will be carried (xy), which a rim grasp takes into account."""
     for _ in range(retries + 1):
         g = grasp or grasp_for(s, obj, hand, toward)
+        if g is None:
+            s.note(f"pick {obj}: no grasp fits")
+            return False
         hand.yaw = g.yaw
         e = s.eef()
         lo, hi = s.aabb(obj)
@@ -733,14 +758,47 @@ def site_owner(s: Scene, site: str) -> str | None:
     return max(owners, key=len) if owners else None
 
 
-def place_target(s: Scene, target: str) -> tuple[Callable[[], np.ndarray], float, tuple[str, ...]]:
-    """Where to put an object so that On/In(target) holds: the xy to aim at (re-read every step),
+def free_spot(s: Scene, site: str, obj: str, owner: str | None, margin: float = 0.015,
+              enough: float = 0.01) -> np.ndarray:
+    """Where in a region site (its own frame, xy) `obj` fits clear of what already stands there:
+    the center when that has `enough` room, else the roomiest point (a second moka pot beside
+    the first on the stove)."""
+    pos, _, mat = s.site(site)
+    half = np.abs(np.asarray(getattr(s.raw.object_sites_dict[site], "size"), dtype=float))
+    v = s.vertices(obj)
+    radius = float(np.max(np.linalg.norm(v[:, :2] - s.pos(obj)[:2], axis=1)))
+    others = [s.surface_points(o) for o in s.object_names() if o not in (obj, owner)]
+    others = np.concatenate(others) if others else np.zeros((0, 3))
+    others = others[(others[:, 2] > pos[2]) & (others[:, 2] < pos[2] + 0.3)]
+    if len(others) == 0:
+        return np.zeros(2)
+
+    def room(local: np.ndarray) -> float:
+        w = pos + mat @ np.array([local[0], local[1], 0.0])
+        return float(np.min(np.linalg.norm(others[:, :2] - w[:2], axis=1))) - radius
+
+    if room(np.zeros(2)) >= enough:
+        return np.zeros(2)
+    grid = [np.array([x, y]) for x in np.arange(-half[0] + margin, half[0] - margin + 1e-9, 0.01)
+            for y in np.arange(-half[1] + margin, half[1] - margin + 1e-9, 0.01)]
+    return max(grid, key=lambda p: min(room(p), enough) - 0.1 * np.linalg.norm(p)) if grid else np.zeros(2)
+
+
+def place_target(s: Scene, target: str, obj: str | None = None,
+                 kind: str = "in") -> tuple[Callable[[], np.ndarray], float, tuple[str, ...]]:
+    """Where to put `obj` so that On/In(target) holds: the xy to aim at (re-read every step),
     the height to release the object's bottom at (just above the surface under that xy), and the
-    objects that stop counting as obstacles."""
+    objects that stop counting as obstacles. On a region, it goes where it has room."""
     if target in s.raw.obj_body_id:
         owner, xy = target, (lambda: s.pos(target)[:2])
     else:
-        owner, xy = site_owner(s, target), (lambda: s.site(target)[0][:2])
+        owner = site_owner(s, target)
+        local = (free_spot(s, target, obj, owner) if kind == "on" and obj is not None
+                 and target in s.raw.object_sites_dict else np.zeros(2))
+
+        def xy() -> np.ndarray:
+            pos, _, mat = s.site(target)
+            return (pos + mat @ np.array([local[0], local[1], 0.0]))[:2]
     if owner is None:
         pos, half, _ = s.site(target)
         return xy, pos[2] - half[2] + 0.01, ()
@@ -796,14 +854,15 @@ def graspable(s: Scene, obj: str, hand: Hand) -> bool:
                < GRIPPER_MAX_WIDTH - 0.01 for k in range(12))
 
 
-def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, attempts: int = 2) -> Program:
+def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, kind: str = "in",
+                   attempts: int = 2) -> Program:
     """Pick obj and put it on/in target (or push it there, when it is flat and too wide to
     grasp); a drop on the way starts over (up to `attempts`)."""
     if not graspable(s, obj, hand):
-        xy, _, _ = place_target(s, target)
+        xy, _, _ = place_target(s, target, obj, kind)
         return (yield from push(s, hand, obj, xy))
     for _ in range(attempts):
-        xy, release_z, excl = place_target(s, target)
+        xy, release_z, excl = place_target(s, target, obj, kind)
         if not (yield from pick(s, hand, obj, toward=xy())):
             return False
         if (yield from place(s, hand, obj, xy, release_z, exclude=excl)):
@@ -948,7 +1007,7 @@ def program_from_goal(s: Scene, goal: list[tuple]) -> Program:
     for pred in plan_from_goal(s, goal):
         kind, args = pred[0].lower(), pred[1:]
         if kind in ("on", "in"):
-            ok = yield from pick_and_place(s, hand, args[0], args[1])
+            ok = yield from pick_and_place(s, hand, args[0], args[1], kind)
         elif kind in ("turnon", "turnoff"):
             ok = yield from turn_knob(s, hand, args[0], on=kind == "turnon")
         elif kind in ("open", "close") and articulated_region(s, args[0]):
