@@ -103,6 +103,26 @@ def serve_cmd(
         proc.wait(30)
 
 
+@app.command("report")
+def report_cmd(
+    folder: Path = typer.Argument(..., help="A run folder (ROOT/runs/NAME, with summary.json) or a sweep folder (ROOT/sweeps/NAME, with sweep.json)."),
+    out: Optional[Path] = typer.Option(None, help="Folder for report.md, the CSVs and the plots (default: FOLDER itself; a run's own report.md is replaced by this fuller one)."),
+) -> None:
+    """Tables of finished runs: Table I (baseline vs SEIL per suite and shot), the ablation rows round
+    by round, per-round success rates, time per stage; the same as CSV, and SR-per-round plots.
+
+    Reads only the JSON files, so it works on runs copied from elsewhere; a sweep's unfinished or
+    failed runs are listed as missing. Prints the markdown."""
+    from flows.report import ReportError, report
+
+    try:
+        md = report(folder, out)
+    except ReportError as e:
+        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(2)
+    typer.echo(md)
+
+
 def main() -> None:
     app()
 
