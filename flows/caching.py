@@ -34,6 +34,7 @@ class Artifact(pydantic.BaseModel):
     seconds: float = 0.0          # wall time of the stage body that made it (for Prefect's share)
     started: float = 0.0          # epoch seconds when that body started
     info: dict[str, Any] = {}     # small summary for logs and tables (episodes, success rate, ...)
+    reused_from: str | None = None  # copied from another run's output with the same key (not computed)
 
 
 def _hash_files(path: Path) -> str | None:
@@ -124,7 +125,73 @@ def valid_output(out: str | Path, key: str) -> Artifact | None:
 
 
 class StageKeyPolicy(CachePolicy):
-    """Prefect cache policy reading the key the flow computed (the task's `key` argument)."""
+    """Prefect cache policy reading the key the flow computed (the task's `key` argument) and the
+    output path: a persisted result names one path, so two runs with the same key each get their
+    own (sharing between runs goes through the stage index, which copies)."""
 
     def compute_key(self, task_ctx, inputs: dict[str, Any], flow_parameters: dict[str, Any], **kwargs) -> str | None:
-        return inputs.get("key")
+        if inputs.get("key") is None:
+            return None
+        return hashlib.sha256(f"{inputs['key']}\0{inputs.get('out')}".encode()).hexdigest()
+
+
+# ----------------------------------------------------------------------------- reuse across runs
+# A stage key names exactly what a stage computes (code, config values, input fingerprints), not where
+# it writes. Runs under one artifact root that share a key (the ablation rows of a sweep share their
+# expert demos, selector and round 0; schemes share round 1's rollouts) copy the finished output
+# instead of recomputing it. The index only points at outputs; each is re-validated before a copy.
+
+def _index_file(index: str | Path, key: str) -> Path:
+    return Path(index) / f"{key}.json"
+
+
+def record_output(index: str | Path, key: str, out: str | Path) -> None:
+    """Remember that `out` holds a finished output of `key`."""
+    f = _index_file(index, key)
+    f.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        paths = json.loads(f.read_text())
+    except (OSError, ValueError):
+        paths = []
+    out = str(Path(out).resolve())
+    paths = [p for p in paths if p != out] + [out]
+    tmp = f.with_name(f".{f.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(paths))
+    os.replace(tmp, f)
+
+
+def find_reusable(index: str | Path, key: str, out: str | Path) -> Artifact | None:
+    """A finished output of `key` elsewhere under the root that is still exactly what it was."""
+    try:
+        paths = json.loads(_index_file(index, key).read_text())
+    except (OSError, ValueError):
+        return None
+    here = Path(out).resolve()
+    for p in reversed(paths):
+        if Path(p) != here:
+            artifact = valid_output(p, key)
+            if artifact is not None:
+                return artifact
+    return None
+
+
+def copy_artifact(src: Artifact, out: str | Path, started: float, seconds: float) -> Artifact:
+    """`src` copied to `out` (beside it, then renamed into place), its info's paths moved along."""
+    import shutil
+
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.copy{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp) if tmp.is_dir() else tmp.unlink()
+    if Path(src.path).is_dir():
+        shutil.copytree(src.path, tmp)
+    else:
+        shutil.copy2(src.path, tmp)
+    os.replace(tmp, out)
+    fp = fingerprint_of(src.kind, out)
+    if fp != src.fingerprint:
+        raise RuntimeError(f"copy of {src.path} to {out} changed its fingerprint ({src.fingerprint} -> {fp})")
+    info = {k: (str(out) + v[len(src.path):] if isinstance(v, str) and v.startswith(src.path) else v)
+            for k, v in src.info.items()}
+    return Artifact(kind=src.kind, path=str(out), fingerprint=fp, started=started, seconds=seconds, info=info,
+                    reused_from=src.path)

@@ -72,6 +72,44 @@ def evolve_cmd(
                f"Prefect share {100 * summary['prefect_share']:.1f}%")
 
 
+@app.command("sweep")
+def sweep_cmd(
+    config: Path = typer.Option(..., help="Sweep config YAML (see configs/sweeps/)."),
+    root: str = typer.Option("artifacts", help="Artifact root folder."),
+    seeds: Optional[list[int]] = typer.Option(None, "--seed", help="Run only this seed (repeatable); default: all of the sweep's."),
+    dry_run: bool = typer.Option(False, help="List the runs and whether each is finished, run nothing."),
+) -> None:
+    """Run a sweep: the product of suites x shots x ablation rows x seeds, each an evolve run with its
+    own folder (seed-major order). Re-running skips finished runs and resumes the rest; stages that
+    runs share (the same config, inputs and code) are computed once and copied."""
+    from seil_core.config import ConfigError
+
+    from flows.sweep import finished, load_sweep
+
+    try:
+        _, runs = load_sweep(config)
+    except ConfigError as e:
+        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(2)
+    if dry_run:
+        from seil_core.artifacts import ArtifactRoot
+
+        artifacts = ArtifactRoot(root)
+        for r in runs:
+            done = finished(Path(artifacts.run_dir(r.run)), r.config)
+            typer.echo(f"{'finished' if done else 'to run  '}  {r.run}")
+        return
+    prefect_env(root)
+    from flows.sweep import sweep
+
+    record = sweep(str(config), root=root, seeds=seeds)
+    typer.echo("")
+    for entry in record["runs"]:
+        typer.echo(f"{entry['status']:<10.10}  {entry['run']}")
+    typer.echo(f"sweep record: {Path(root) / 'sweeps' / record['name'] / 'sweep.json'}  "
+               f"(tables: seil report {Path(root) / 'sweeps' / record['name']})")
+
+
 @app.command("serve")
 def serve_cmd(
     port: int = typer.Option(4200, help="Port of the Prefect server (UI at http://127.0.0.1:PORT)."),

@@ -23,7 +23,7 @@ from prefect import flow, get_run_logger
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from flows.caching import Artifact
-from flows.stages import run_stage
+from flows.stages import run_stage, say
 from seil_core.artifacts import ArtifactRoot
 from seil_core.config import RunConfig
 
@@ -111,6 +111,13 @@ def round_task_runner(dask_address: Optional[str] = None):
     return DaskTaskRunner(address=dask_address)
 
 
+def _stage_record(artifact: Artifact, cached: bool) -> dict[str, Any]:
+    """A stage's line in the run summary: cached (Prefect), reused (copied from another run) or
+    computed, with its body's start and duration."""
+    return {"cached": cached, "reused_from": artifact.reused_from, "seconds": artifact.seconds,
+            "started": artifact.started, "info": artifact.info, "path": artifact.path}
+
+
 def _result(future) -> tuple[Artifact, bool]:
     artifact = future.result()
     return artifact, future.state.name == "Cached"
@@ -118,44 +125,51 @@ def _result(future) -> tuple[Artifact, bool]:
 
 @flow(name="seil-round", task_runner=ThreadPoolTaskRunner(max_workers=2), log_prints=True)
 def round_flow(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artifact | None,
-               history: list[float]) -> dict[str, Any]:
+               history: list[float], index: Optional[str] = None) -> dict[str, Any]:
     """One round: train, evaluate, and (unless the run stops here) record, select and merge."""
     logger = get_run_logger()
     rd = Path(run_dir) / f"round-{k:03d}"
     stages: dict[str, dict] = {}
 
     def note(name: str, artifact: Artifact, cached: bool) -> Artifact:
-        stages[name] = {"cached": cached, "seconds": artifact.seconds, "started": artifact.started,
-                        "info": artifact.info, "path": artifact.path}
-        logger.info(f"round {k} {name}: {'cached' if cached else f'{artifact.seconds:.1f} s'} {artifact.info}")
+        stages[name] = _stage_record(artifact, cached)
+        logger.info(f"round {k} {name}: {'cached' if cached else f'{artifact.seconds:.1f} s'} {artifact.info}"
+                    + (f" (copied from {artifact.reused_from})" if artifact.reused_from else ""))
         return artifact
 
     policy = note("train-policy", *_result(run_stage(
         "train-policy", cfg, rd / "policy", label=f"train-policy r{k}", params={"round": k},
-        inputs={"pool": pool})))
+        inputs={"pool": pool}, index=index)))
     evals = {m: run_stage("evaluate", cfg, rd / f"eval-{m}.json", label=f"evaluate-{m} r{k}",
-                          params={"model": m, "round": k}, inputs={"policy": policy}) for m in MODELS}
-    sr = {m: note(f"evaluate-{m}", *_result(f)).info["official"] for m, f in evals.items()}
-    per_task = {m: {t["task_name"]: t["success_rate"] for t in
-                    json.loads(Path(rd / f"eval-{m}.json").read_text())["official"]["tasks"]} for m in MODELS}
+                          params={"model": m, "round": k}, inputs={"policy": policy}, index=index) for m in MODELS}
+    views = {m: note(f"evaluate-{m}", *_result(f)).info for m, f in evals.items()}
+    sr = {m: v["official"] for m, v in views.items()}
+    sr_perturbed = {m: v["perturbed"] for m, v in views.items()} if "perturbed" in views["base"] else None
+    results = {m: json.loads(Path(rd / f"eval-{m}.json").read_text()) for m in MODELS}
+    per_task = {m: {t["task_name"]: t["success_rate"] for t in r["official"]["tasks"]} for m, r in results.items()}
+    per_task_perturbed = ({m: {t["task_name"]: t["success_rate"] for t in r["perturbed"]["tasks"]}
+                           for m, r in results.items()} if sr_perturbed else None)
     history = [*history, sr["base"]]
     stop = k >= cfg.rounds or saturated(history, cfg.patience)
     next_pool = None
     if not stop:
         models = MODELS if cfg.maug else ("base",)
         records = {m: run_stage("record", cfg, rd / f"rollouts-{m}.zarr", label=f"record-{m} r{k}",
-                                params={"model": m, "round": k}, inputs={"policy": policy}) for m in models}
+                                params={"model": m, "round": k}, inputs={"policy": policy}, index=index)
+                   for m in models}
         recorded = {f"rollouts_{m}": note(f"record-{m}", *_result(f)) for m, f in records.items()}
         selected = note("select", *_result(run_stage(
             "select", cfg, rd / "selected.zarr", label=f"select r{k}", params={"round": k},
-            inputs={"selector": selector, **recorded})))
+            inputs={"selector": selector, **recorded}, index=index)))
         next_pool = note("merge-pool", *_result(run_stage(
             "merge-pool", cfg, rd / "pool.zarr", label=f"merge-pool r{k}",
-            inputs={"pool": pool, "selected": selected})))
-    print(f"round {k}: success rate base {sr['base']:.1%}  EMA {sr['ema']:.1%}"
+            inputs={"pool": pool, "selected": selected}, index=index)))
+    say(f"round {k}: success rate base {sr['base']:.1%}  EMA {sr['ema']:.1%}"
+          + ("" if sr_perturbed is None else
+             f"  (official states + offsets: base {sr_perturbed['base']:.1%}  EMA {sr_perturbed['ema']:.1%})")
           + ("" if next_pool is None else f"  pool -> {next_pool.info.get('episodes')} episodes"))
-    return {"round": k, "success_rate": sr, "per_task": per_task, "pool": next_pool,
-            "stopped": stop, "stages": stages}
+    return {"round": k, "success_rate": sr, "success_rate_perturbed": sr_perturbed, "per_task": per_task,
+            "per_task_perturbed": per_task_perturbed, "pool": next_pool, "stopped": stop, "stages": stages}
 
 
 @flow(name="seil-evolve", log_prints=True)
@@ -165,28 +179,30 @@ def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts", dask_
     With `dask_address` (tcp://HOST:PORT) or `dask_local` (N worker processes) the rounds' stages
     run on a Dask cluster (every worker must see `root`); otherwise in threads here."""
     t0 = time.time()
-    artifacts = ArtifactRoot(root)
+    # Absolute paths in manifests and the stage index: another run (or a Dask worker) finds them as-is.
+    artifacts = ArtifactRoot(root if "://" in root else str(Path(root).resolve()))
     run_dir = Path(artifacts.run_dir(name))
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(yaml.safe_dump(config.model_dump(), sort_keys=False))
     stages: dict[str, dict] = {}
 
-    demos, cached = _result(run_stage("expert-demos", config, run_dir / "demos.zarr", label="expert-demos"))
-    stages["expert-demos"] = {"cached": cached, "seconds": demos.seconds, "started": demos.started,
-                              "info": demos.info}
+    # Outputs are shared across runs of this root through its stage index (flows/caching.py).
+    index = artifacts.path("stage-index") if artifacts.is_local else None
+    demos, cached = _result(run_stage("expert-demos", config, run_dir / "demos.zarr", label="expert-demos",
+                                      index=index))
+    stages["expert-demos"] = _stage_record(demos, cached)
     selector = None
     if config.use_selector and config.rounds > 0:
         selector, cached = _result(run_stage("train-selector", config, run_dir / "selector",
-                                             label="train-selector", inputs={"demos": demos}))
-        stages["train-selector"] = {"cached": cached, "seconds": selector.seconds,
-                                    "started": selector.started, "info": selector.info}
+                                             label="train-selector", inputs={"demos": demos}, index=index))
+        stages["train-selector"] = _stage_record(selector, cached)
 
     pool, history, rounds = demos, [], []
     with dask_cluster(dask_address, dask_local) as address:
         for k in range(config.rounds + 1):
             result = round_flow.with_options(flow_run_name=f"{name}-round-{k:03d}",
                                              task_runner=round_task_runner(address))(
-                config, str(run_dir), k, pool, selector, history)
+                config, str(run_dir), k, pool, selector, history, index)
             rounds.append(result)
             history.append(result["success_rate"]["base"])
             if result["stopped"]:

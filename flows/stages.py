@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,8 +18,8 @@ from typing import Any, Callable
 from prefect import task
 from prefect.futures import PrefectFuture
 
-from flows.caching import (Artifact, Kind, StageKeyPolicy, make_artifact, manifest_path, stage_key, valid_output,
-                           write_manifest)
+from flows.caching import (Artifact, Kind, StageKeyPolicy, copy_artifact, find_reusable, make_artifact, manifest_path,
+                           record_output, stage_key, valid_output, write_manifest)
 from seil_core.config import RunConfig
 
 
@@ -165,20 +166,38 @@ STAGES = {s.name: s for s in [
 
 
 @task(cache_policy=StageKeyPolicy(), persist_result=True)
-def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict, inputs: dict[str, Artifact | None]) -> Artifact:
+def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict, inputs: dict[str, Artifact | None],
+               index: str | None = None, label: str = "") -> Artifact:
     """One stage run. Prefect caches it on `key`; the body re-checks the output artifact first, so a
-    stage whose artifact survived a crash is not recomputed even without Prefect's record."""
+    stage whose artifact survived a crash is not recomputed even without Prefect's record. With an
+    `index` (the root's stage index), an output another run made with the same key is copied."""
     stage = STAGES[stage_name]
     done = valid_output(out, key)
     if done is not None:
         return done
     _clear_stale(Path(out), key)
     started, t0 = time.time(), time.perf_counter()
-    info = stage.body(cfg, out, **params, **inputs)
-    artifact = make_artifact(stage.kind, out, started, time.perf_counter() - t0, **info)
+    src = find_reusable(index, key, out) if index else None
+    if src is not None:
+        artifact = copy_artifact(src, out, started, time.perf_counter() - t0)
+        say(f"{label or stage_name}: copied from {src.path} (same stage key)")
+    else:
+        say(f"{label or stage_name}: started")
+        info = stage.body(cfg, out, **params, **inputs)
+        artifact = make_artifact(stage.kind, out, started, time.perf_counter() - t0, **info)
+        say(f"{label or stage_name}: done in {artifact.seconds:.0f} s" + (f" {info}" if info else ""))
     write_manifest(artifact, key)
+    if index:
+        record_output(index, key, out)
     _pending(Path(out)).unlink(missing_ok=True)
     return artifact
+
+
+def say(message: str) -> None:
+    """A progress line on the console. Not `print`: inside a flow with log_prints that becomes an
+    INFO log record, which the CLI's WARNING log level (set to keep Prefect quiet) hides."""
+    sys.stdout.write(f"{time.strftime('%H:%M:%S')} {message}\n")
+    sys.stdout.flush()
 
 
 def _pending(out: Path) -> Path:
@@ -199,8 +218,10 @@ def _clear_stale(out: Path, key: str) -> None:
 
 
 def run_stage(stage_name: str, cfg: RunConfig, out: str | Path, *, label: str, params: dict | None = None,
-              inputs: dict[str, Artifact | None] | None = None, result_storage: Path | None = None) -> PrefectFuture:
-    """Submit one stage; returns its future (state name `Cached` when it was not recomputed)."""
+              inputs: dict[str, Artifact | None] | None = None, result_storage: Path | None = None,
+              index: str | Path | None = None) -> PrefectFuture:
+    """Submit one stage; returns its future (state name `Cached` when it was not recomputed).
+    `index`: the artifact root's stage index, to reuse other runs' outputs of the same key."""
     stage = STAGES[stage_name]
     params = params or {}
     inputs = inputs or {}
@@ -210,4 +231,5 @@ def run_stage(stage_name: str, cfg: RunConfig, out: str | Path, *, label: str, p
     options: dict[str, Any] = {"name": stage_name, "task_run_name": label, "refresh_cache": fresh}
     if result_storage is not None:
         options["result_storage"] = result_storage
-    return stage_task.with_options(**options).submit(stage_name, key, cfg, str(out), params, inputs)
+    return stage_task.with_options(**options).submit(stage_name, key, cfg, str(out), params, inputs,
+                                                     None if index is None else str(index), label)

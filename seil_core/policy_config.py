@@ -70,6 +70,7 @@ class PolicyConfig(pydantic.BaseModel):
     lr: float = 1e-4  # AdamW learning rate, constant (BAKU: 1e-4, no schedule)
     weight_decay: float = 1e-4  # AdamW weight decay (BAKU: 1e-4)
     ema_decay: float = 0.999  # M_aug decay: theta_ema = tau * theta_ema + (1 - tau) * theta per step (SEIL: 0.999)
+    ema_warmup: bool = True  # decay min(tau, (1+n)/(10+n)) at update n (timm/diffusion_policy); false: tau from step 1
     steps: int = 600_000  # optimizer steps (BAKU on LIBERO: ~600k on a GPU)
     checkpoint_every: int = 25_000  # steps between periodic checkpoint-<step>.pt files (BAKU: save_every 25000)
     log_every: int = 50  # steps between progress-bar loss updates

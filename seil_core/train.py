@@ -204,7 +204,7 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
                       torch.from_numpy(embed_instructions(data.tasks.instructions)))
     torch.manual_seed(seed)
     model = BakuPolicy(config, len(data.tasks.indices), data.lowdim_dims, embeddings)
-    ema = EMA(model, config.ema_decay)
+    ema = EMA(model, config.ema_decay, warmup=config.ema_warmup)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     generator = torch.Generator().manual_seed(seed)
     np.random.seed(seed)

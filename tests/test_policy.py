@@ -178,7 +178,7 @@ def test_runner_errors():
 def test_ema_formula_and_state():
     torch.manual_seed(0)
     model = nn.Sequential(nn.Linear(3, 4), nn.BatchNorm1d(4))
-    ema = EMA(model, tau=0.9)
+    ema = EMA(model, tau=0.9, warmup=False)
     before = [p.detach().clone() for p in ema.model.parameters()]
     with torch.no_grad():
         for p in model.parameters():
@@ -196,6 +196,32 @@ def test_ema_formula_and_state():
     assert all(torch.equal(a, b) for a, b in zip(other.model.state_dict().values(), ema.model.state_dict().values()))
     with pytest.raises(ValueError, match="tau must be in \\[0, 1\\), got 1.5"):
         EMA(model, 1.5)
+
+
+def test_ema_warmup_reaches_tau_and_forgets_the_initial_weights():
+    torch.manual_seed(0)
+    model = nn.Linear(3, 2)
+    ema = EMA(model, tau=0.999)
+    init = [p.detach().clone() for p in ema.model.parameters()]
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(1.0)
+    ema.update(model)
+    assert ema.decay() == pytest.approx(2 / 11)
+    for i, e, p in zip(init, ema.model.parameters(), model.parameters()):
+        torch.testing.assert_close(e, 2 / 11 * i + 9 / 11 * p, rtol=0, atol=1e-6)
+    for _ in range(1999):
+        ema.update(model)
+    # after 2000 updates the initial weights' share is below 1e-3 (0.999**2000 = 13.5% without warm-up)
+    share = [((p - e) / (p - i)).abs().max().item() for i, e, p in zip(init, ema.model.parameters(), model.parameters())]
+    assert max(share) < 1e-3
+    assert ema.decay() < 0.999
+    ema.updates = 9000
+    ema.update(model)
+    assert ema.decay() == 0.999
+    restored = EMA(model, tau=0.5, warmup=False)
+    restored.load_state_dict(ema.state_dict())
+    assert (restored.tau, restored.warmup, restored.updates) == (0.999, True, 9001)
 
 
 def test_normalizer():

@@ -1,0 +1,172 @@
+"""The paper's tables as sweeps: a parent flow over evolve runs, the product of suites x shots x
+ablation rows x seeds, each an evolve subflow with its own run folder.
+
+A sweep config (`configs/sweeps/*.yaml`) starts every run from one run config (`base`), applies the
+sweep-wide overrides (`run`), then the row's overrides. A row is a mapping of RunConfig fields or the
+path of a config file whose own fields (not those it `extends`) are the overrides: the ablation
+files in configs/ablation/ are rows. Runs go in seed-major order, so a sweep stopped early has whole
+seeds. A run whose summary says it finished with the same config is never started again; any other
+run re-enters `evolve`, which resumes it from its cached stages. Runs of one root share identical
+stages (the rows' common round 0, the schemes' common rollouts) through the stage index.
+
+    artifacts/sweeps/<sweep>/sweep.json    the runs (suite, shots, row, seed, run folder, status)
+    artifacts/runs/<sweep>-<suite>-<N>shot-<row>-seed<S>/   each run, as `seil evolve` makes it
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Literal, Optional, Union
+
+import pydantic
+import yaml
+from prefect import flow, get_run_logger
+
+from flows.stages import say
+from seil_core.artifacts import ArtifactRoot
+from seil_core.config import ConfigError, RunConfig, _load_yaml, format_validation_error
+
+Suite = Literal["libero_spatial", "libero_object", "libero_goal", "libero_10"]
+
+
+class SweepConfig(pydantic.BaseModel):
+    """Which evolve runs make up a table: the product of `suites` x `shots` x `rows` x `seeds`."""
+
+    model_config = pydantic.ConfigDict(extra="forbid")
+
+    base: str = pydantic.Field(..., description="Run config every run starts from (path, relative to the sweep file).")
+    run: dict[str, Any] = pydantic.Field({}, description="RunConfig fields set for every run of the sweep.")
+    suites: Optional[list[Suite]] = pydantic.Field(None, description="Suites; null: the base config's.")
+    shots: Optional[list[int]] = pydantic.Field(None, description="Expert demos per task; null: the base config's.")
+    seeds: list[int] = pydantic.Field([0], min_length=1, description="Seeds (each run's `seed`).")
+    rows: dict[str, Union[str, dict[str, Any]]] = pydantic.Field(
+        {"seil": {}}, min_length=1,
+        description="Ablation rows, in table order: name -> RunConfig overrides, or a config file whose own fields are.")
+
+    @pydantic.field_validator("rows")
+    @classmethod
+    def _row_names(cls, v):
+        bad = [n for n in v if not n or not all(c.isalnum() or c in "_.-" for c in n)]
+        if bad:
+            raise ValueError(f"row names must be letters, digits, '_', '.', '-', got {bad}")
+        return v
+
+
+class SweepRun(pydantic.BaseModel):
+    """One cell of a sweep: its coordinates, run name and full config."""
+
+    run: str
+    suite: str
+    shots: int
+    row: str
+    seed: int
+    config: RunConfig
+
+
+def load_sweep(path: str | Path) -> tuple[SweepConfig, list[SweepRun]]:
+    """The sweep at `path` and its runs, every run config validated (an error names the file, the
+    row and the field)."""
+    path = Path(path)
+    raw = _load_yaml(path, seen=())
+    try:
+        sweep = SweepConfig.model_validate(raw)
+    except pydantic.ValidationError as e:
+        raise ConfigError(f"{path}: {format_validation_error(e)}") from e
+    base_path = path.parent / sweep.base
+    base = _load_yaml(base_path, seen=())
+    try:
+        base_cfg = RunConfig.model_validate({**base, **sweep.run})
+    except pydantic.ValidationError as e:
+        raise ConfigError(f"{path}: base {base_path} with `run`: {format_validation_error(e)}") from e
+    rows = {name: _row_overrides(path, name, row) for name, row in sweep.rows.items()}
+    runs = []
+    for seed, suite, shots, (row, overrides) in itertools.product(
+            sweep.seeds, sweep.suites or [base_cfg.suite], sweep.shots or [base_cfg.shots], rows.items()):
+        fields = {**base, **sweep.run, **overrides, "suite": suite, "shots": shots, "seed": seed}
+        try:
+            cfg = RunConfig.model_validate(fields)
+        except pydantic.ValidationError as e:
+            raise ConfigError(f"{path}: row {row!r} ({suite}, {shots} shots, seed {seed}): "
+                              f"{format_validation_error(e)}") from e
+        runs.append(SweepRun(run=f"{sweep_name(path)}-{suite}-{shots}shot-{row}-seed{seed}", suite=suite,
+                             shots=shots, row=row, seed=seed, config=cfg))
+    return sweep, runs
+
+
+def _row_overrides(sweep_path: Path, name: str, row: str | dict) -> dict:
+    if isinstance(row, dict):
+        return row
+    f = sweep_path.parent / row
+    if not f.is_file():
+        raise ConfigError(f"{sweep_path}: row {name!r}: no such config file {f}")
+    raw = yaml.safe_load(f.read_text()) or {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{f}: expected a mapping of fields, got {type(raw).__name__}")
+    raw.pop("extends", None)
+    return raw
+
+
+def sweep_name(path: str | Path) -> str:
+    return Path(path).stem
+
+
+def finished(run_dir: Path, cfg: RunConfig) -> bool:
+    """True when the run folder holds a summary of a finished run with exactly this config."""
+    try:
+        summary = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return summary.get("config") == json.loads(cfg.model_dump_json())
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=1, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+@flow(name="seil-sweep", log_prints=True)
+def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] = None) -> dict[str, Any]:
+    """Every run of the sweep at `config_path`, one after another (each stage already uses the
+    machine's workers). `seeds`: only these of the sweep's seeds (the rest are listed as not run)."""
+    from flows.evolve import evolve
+
+    logger = get_run_logger()
+    cfg, runs = load_sweep(config_path)
+    name = sweep_name(config_path)
+    artifacts = ArtifactRoot(root if "://" in root else str(Path(root).resolve()))
+    folder = Path(artifacts.path("sweeps", name))
+    folder.mkdir(parents=True, exist_ok=True)
+    record = {"name": name, "config_path": str(config_path), "config": cfg.model_dump(),
+              "rows": list(cfg.rows), "started": time.time(), "runs": []}
+    for r in runs:
+        record["runs"].append({"run": r.run, "run_dir": artifacts.run_dir(r.run), "suite": r.suite,
+                               "shots": r.shots, "row": r.row, "seed": r.seed, "status": "pending"})
+    _write_json(folder / "sweep.json", record)
+    for i, (r, entry) in enumerate(zip(runs, record["runs"]), 1):
+        if seeds is not None and r.seed not in seeds:
+            entry["status"] = "skipped (seed not selected)"
+            continue
+        if finished(Path(entry["run_dir"]), r.config):
+            entry["status"] = "finished"
+            say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
+            continue
+        say(f"[{i}/{len(runs)}] {r.run}: {r.suite}, {r.shots} shot(s), row {r.row}, seed {r.seed}")
+        t0 = time.time()
+        try:
+            summary = evolve.with_options(flow_run_name=r.run)(r.config, name=r.run, root=root)
+        except Exception as e:  # one broken run must not lose the sweep: it is reported, the rest go on
+            logger.error(f"{r.run} failed: {type(e).__name__}: {e}")
+            entry["status"] = f"failed: {type(e).__name__}: {e}"
+        else:
+            last = summary["rounds"][-1]
+            entry["status"] = "finished"
+            say(f"[{i}/{len(runs)}] {r.run}: round 0 SR {summary['rounds'][0]['success_rate']['base']:.1%} -> "
+                  f"round {last['round']} {last['success_rate']['base']:.1%} ({time.time() - t0:.0f} s)")
+        _write_json(folder / "sweep.json", record)
+    record["wall_seconds"] = time.time() - record["started"]
+    _write_json(folder / "sweep.json", record)
+    return record

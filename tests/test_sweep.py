@@ -1,0 +1,140 @@
+"""Sweeps: the product of suites x shots x rows x seeds as evolve runs; stages that runs share are
+computed once and copied; a finished run is never recomputed."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flows.caching import Artifact, copy_artifact, find_reusable, make_artifact, record_output, write_manifest
+from flows.sweep import load_sweep
+from seil_core.config import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def test_expansion_order_names_and_row_files(tmp_path):
+    _write(tmp_path / "base.yaml", "suite: libero_object\ntasks: [0, 1]\nshots: 1\nrounds: 3\n")
+    _write(tmp_path / "ablation" / "no-maug.yaml", "extends: ../base.yaml\nmaug: false\nrounds: 2\n")
+    sweep = _write(tmp_path / "sweeps" / "mini.yaml", """\
+base: ../base.yaml
+run: {train_steps: 7}
+suites: [libero_object, libero_spatial]
+shots: [1, 2]
+seeds: [3, 4]
+rows:
+  seil: {}
+  no-maug: ../ablation/no-maug.yaml
+""")
+    _, runs = load_sweep(sweep)
+    assert len(runs) == 2 * 2 * 2 * 2
+    # seed-major: every run of seed 3 before any of seed 4
+    assert [r.seed for r in runs] == [3] * 8 + [4] * 8
+    assert runs[0].run == "mini-libero_object-1shot-seil-seed3"
+    assert runs[1].run == "mini-libero_object-1shot-no-maug-seed3"
+    assert len({r.run for r in runs}) == len(runs)
+    by_name = {r.run: r.config for r in runs}
+    seil = by_name["mini-libero_spatial-2shot-seil-seed4"]
+    assert (seil.suite, seil.shots, seil.seed, seil.train_steps, seil.rounds, seil.maug) == \
+        ("libero_spatial", 2, 4, 7, 3, True)
+    # a row file's own fields override; its `extends` does not re-apply the base over the sweep's `run`
+    row = by_name["mini-libero_object-2shot-no-maug-seed3"]
+    assert (row.maug, row.rounds, row.train_steps) == (False, 2, 7)
+
+
+@pytest.mark.parametrize("body, message", [
+    ("base: base.yaml\nrows: {a: {k: 0}}\n", "row 'a'"),
+    ("base: base.yaml\nrows: {a: nothere.yaml}\n", "no such config file"),
+    ("base: base.yaml\nseeds: []\n", "seeds"),
+    ("base: base.yaml\nsuites: [libero_100]\n", "suites"),
+    ("base: missing.yaml\n", "missing.yaml"),
+    ("base: base.yaml\nrows: {'a b': {}}\n", "row names"),
+])
+def test_bad_sweep_names_the_problem(tmp_path, body, message):
+    _write(tmp_path / "base.yaml", "suite: libero_object\n")
+    with pytest.raises(ConfigError, match=message) as e:
+        load_sweep(_write(tmp_path / "bad.yaml", body))
+    assert "bad.yaml" in str(e.value) or "missing.yaml" in str(e.value)
+
+
+def test_reuse_copies_a_valid_output_and_moves_its_paths(tmp_path):
+    index = tmp_path / "stage-index"
+    a = _write(tmp_path / "runs" / "a" / "policy" / "checkpoint-latest.pt", "weights")
+    art = make_artifact("checkpoint", a.parent, 0.0, 1.0, checkpoint=str(a))
+    write_manifest(art, "K")
+    record_output(index, "K", a.parent)
+    out_b = tmp_path / "runs" / "b" / "policy"
+    out_b.parent.mkdir(parents=True)
+    src = find_reusable(index, "K", out_b)
+    assert src is not None and src.path == str(a.parent)
+    assert find_reusable(index, "other-key", out_b) is None
+    copied = copy_artifact(src, out_b, 5.0, 0.1)
+    assert copied.fingerprint == art.fingerprint and copied.reused_from == str(a.parent)
+    assert copied.info["checkpoint"] == str(out_b / "checkpoint-latest.pt")
+    assert (out_b / "checkpoint-latest.pt").read_text() == "weights"
+    # an output changed after it was indexed is not reused
+    a.write_text("overwritten")
+    assert find_reusable(index, "K", out_b) is None
+
+
+def test_reuse_skips_the_output_itself(tmp_path):
+    index = tmp_path / "idx"
+    f = _write(tmp_path / "eval.json", "{}")
+    write_manifest(make_artifact("json", f, 0.0, 0.0), "K")
+    record_output(index, "K", f)
+    assert find_reusable(index, "K", f) is None
+
+
+TINY_SWEEP = """\
+base: tiny.yaml
+rows:
+  ascending: {scheme: ascending}
+  uniform: {scheme: uniform}
+"""
+TINY = """\
+suite: libero_object
+tasks: [0, 1]
+shots: 1
+train_steps: 20
+rounds: 1
+rollouts_per_model: 2
+k: 1
+eval_episodes: 1
+horizon: 30
+selector_epochs: 1
+workers: 2
+"""
+
+
+@pytest.mark.slow
+def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
+    _write(tmp_path / "tiny.yaml", TINY)
+    sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    cmd = [str(Path(sys.executable).with_name("seil")), "sweep", "--config", str(sweep), "--root", str(tmp_path / "art")]
+    done = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout + done.stderr
+    record = json.loads((tmp_path / "art" / "sweeps" / "mini" / "sweep.json").read_text())
+    assert [(r["row"], r["status"]) for r in record["runs"]] == [("ascending", "finished"), ("uniform", "finished")]
+    first, second = (json.loads((Path(r["run_dir"]) / "summary.json").read_text()) for r in record["runs"])
+    # The second row differs only in the scheme: everything up to round 0's rollouts is copied...
+    shared = {"expert-demos": second["run_stages"]["expert-demos"],
+              "train-selector": second["run_stages"]["train-selector"],
+              **{f"r0:{k}": v for k, v in second["rounds"][0]["stages"].items() if k != "select" and k != "merge-pool"}}
+    for name, stage in shared.items():
+        assert stage["reused_from"] and "-ascending-" in stage["reused_from"], (name, stage)
+    # ...the selection (and what depends on it) is its own
+    assert second["rounds"][0]["stages"]["select"]["reused_from"] is None
+    assert first["rounds"][0]["success_rate"] == second["rounds"][0]["success_rate"]
+    # Again: both runs are finished and not started again.
+    again = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert again.stdout.count("finished before, not rerun") == 2, again.stdout
