@@ -59,7 +59,8 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
     store = record_rollouts(
         _checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
         episodes=cfg.rollouts_per_model, eaug=EAug(magnitude=cfg.eaug_magnitude) if cfg.eaug else None,
-        round=round, workers=_side_by_side_workers(cfg), seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
+        round=round, workers=_side_by_side_workers(cfg) if cfg.maug else cfg.workers,
+        seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
         out=out, horizon=cfg.horizon, overwrite=True)
     metas = store.metas()
     return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
@@ -130,7 +131,8 @@ def _checkpoint(policy: Artifact) -> str:
 
 
 def _side_by_side_workers(cfg: RunConfig) -> int:
-    # Base and EMA stages run at the same time, each with its own worker processes.
+    # Base and EMA stages run at the same time, each with its own worker processes (without M_aug
+    # only the base model records, with all of them).
     return max(1, cfg.workers // 2)
 
 

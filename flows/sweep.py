@@ -147,12 +147,12 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
                                "shots": r.shots, "row": r.row, "seed": r.seed, "status": "pending"})
     _write_json(folder / "sweep.json", record)
     for i, (r, entry) in enumerate(zip(runs, record["runs"]), 1):
-        if seeds is not None and r.seed not in seeds:
-            entry["status"] = "skipped (seed not selected)"
-            continue
         if finished(Path(entry["run_dir"]), r.config):
             entry["status"] = "finished"
             say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
+            continue
+        if seeds is not None and r.seed not in seeds:
+            entry["status"] = "not run (seed not selected)"
             continue
         say(f"[{i}/{len(runs)}] {r.run}: {r.suite}, {r.shots} shot(s), row {r.row}, seed {r.seed}")
         t0 = time.time()
