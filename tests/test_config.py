@@ -6,7 +6,9 @@ import pytest
 from envs.suites import SUITES
 from seil_core.config import ConfigError, RunConfig
 
-CONFIGS = sorted(Path(__file__).resolve().parents[1].glob("configs/**/*.yaml"))
+ROOT = Path(__file__).resolve().parents[1] / "configs"
+SWEEPS = sorted(ROOT.glob("sweeps/*.yaml"))
+CONFIGS = sorted(set(ROOT.glob("**/*.yaml")) - set(SWEEPS))
 
 
 def test_suites_match_env_layer():
@@ -16,6 +18,15 @@ def test_suites_match_env_layer():
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
 def test_shipped_configs_validate(path):
     RunConfig.from_yaml(path)
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=lambda p: p.name)
+def test_shipped_sweeps_expand(path):
+    from flows.sweep import load_sweep
+
+    sweep, runs = load_sweep(path)
+    assert len(runs) == (len(sweep.seeds) * len(sweep.suites or [None]) * len(sweep.shots or [None])
+                         * len(sweep.rows))
 
 
 def test_ablation_rows_differ_only_where_named():
