@@ -89,11 +89,13 @@ def start_server(port: int, log_path: Path) -> subprocess.Popen:
 
 
 def deployments(default_config: RunConfig, cron: Optional[str] = None, root: str = "artifacts"):
-    """The three deployments; `cron` schedules the evolve deployment (e.g. nightly); `root` is the
-    evolve deployment's default artifact root (made absolute: runs start in their own process)."""
+    """The deployments (evolve, sweep, eval, demos); `cron` schedules the evolve deployment (e.g.
+    nightly); `root` is the evolve and sweep deployments' default artifact root (made absolute: runs
+    start in their own process)."""
     from prefect.schedules import Cron
 
     from flows.evolve import evolve
+    from flows.sweep import sweep
 
     if "://" not in root:
         root = str(Path(root).resolve())
@@ -102,6 +104,9 @@ def deployments(default_config: RunConfig, cron: Optional[str] = None, root: str
         evolve.to_deployment(name="evolve", parameters=evolve_params,
                              schedules=[Cron(cron)] if cron else None,
                              description="A SEIL evolution (Prefect form: the run config)."),
+        sweep.to_deployment(name="sweep", parameters={
+            "config_path": str(Path(__file__).resolve().parents[1] / "configs" / "sweeps" / "cpu-table1.yaml"),
+            "root": root}, description="A sweep of evolve runs (a config from configs/sweeps/)."),
         eval_flow.to_deployment(name="eval", description="Evaluate a checkpoint (LIBERO protocol)."),
         demos_flow.to_deployment(name="demos", description="Scripted-expert demos into a store."),
     ]

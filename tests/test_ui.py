@@ -92,6 +92,7 @@ def test_served_ui_shows_deployment_and_finished_run(tmp_path):
         deployments = _text(_chromium(f"http://127.0.0.1:{port}/deployments", profile, "--dump-dom"))
         assert "seil-demos" in deployments and "demos" in deployments, deployments[:3000]
         assert "seil-evolve" in deployments and "seil-eval" in deployments, deployments[:3000]
+        assert "seil-sweep" in deployments, deployments[:3000]
 
         # The runs list: its count and filters render within the budget (its rows come later).
         runs = _text(_chromium(f"http://127.0.0.1:{port}/runs", profile, "--dump-dom"))
