@@ -432,10 +432,13 @@ def stages_markdown(sweep: Sweep) -> list[str]:
                          str(c["cached"]), str(c["reused"])] for c in stage_stats(sweep)])
     if finished:
         wall = sum(r.summary["wall_seconds"] for r in finished)
-        shares = [r.summary["prefect_share"] for r in finished]
-        lines += [f"{len(finished)} finished runs: total wall time {wall:.0f} s ({wall / 3600:.1f} h); "
-                  f"Prefect's share of a run's wall time: mean {100 * statistics.fmean(shares):.1f}%, "
-                  f"max {100 * max(shares):.1f}%.", ""]
+        # A run whose stages were all cached or copied spends its few seconds in Prefect by definition.
+        computing = [r for r in finished if any(not row["cached"] and not row.get("reused_from")
+                                                for row in stage_rows(r.summary))]
+        shares = [r.summary["prefect_share"] for r in computing]
+        lines += [f"{len(finished)} finished runs: total wall time {wall:.0f} s ({wall / 3600:.1f} h)"
+                  + (f"; Prefect's share of the wall time of the {len(computing)} that computed stages: mean "
+                     f"{100 * statistics.fmean(shares):.1f}%, max {100 * max(shares):.1f}%." if shares else "."), ""]
     return lines
 
 
