@@ -146,9 +146,12 @@ def round_flow(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: A
     sr = {m: v["official"] for m, v in views.items()}
     sr_perturbed = {m: v["perturbed"] for m, v in views.items()} if "perturbed" in views["base"] else None
     results = {m: json.loads(Path(rd / f"eval-{m}.json").read_text()) for m in MODELS}
-    per_task = {m: {t["task_name"]: t["success_rate"] for t in r["official"]["tasks"]} for m, r in results.items()}
-    per_task_perturbed = ({m: {t["task_name"]: t["success_rate"] for t in r["perturbed"]["tasks"]}
-                           for m, r in results.items()} if sr_perturbed else None)
+
+    def per_task_of(view: str) -> dict[str, dict[str, float]]:
+        return {m: {t["task_name"]: t["success_rate"] for t in r[view]["tasks"]} for m, r in results.items()}
+
+    per_task = per_task_of("official")
+    per_task_perturbed = per_task_of("perturbed") if sr_perturbed else None
     history = [*history, sr["base"]]
     stop = k >= cfg.rounds or saturated(history, cfg.patience)
     next_pool = None

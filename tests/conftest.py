@@ -41,3 +41,19 @@ def assert_same_episode(got: Episode, want: Episode) -> None:
     skip = {"length", "provenance", "confidence"}
     assert got.meta.model_dump(exclude=skip) == want.meta.model_dump(exclude=skip)
     assert got.meta.length == len(want.data["action"])
+
+
+# A run small enough for a test: 2 tasks, 20 training steps, 1 round, 30-step episodes.
+TINY_RUN = """\
+suite: libero_object
+tasks: [0, 1]
+shots: 1
+train_steps: 20
+rounds: 1
+rollouts_per_model: 2
+k: 2
+eval_episodes: 1
+horizon: 30
+selector_epochs: 1
+workers: 2
+"""

@@ -10,22 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from conftest import TINY_RUN as TINY
 from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = """\
-suite: libero_object
-tasks: [0, 1]
-shots: 1
-train_steps: 20
-rounds: 1
-rollouts_per_model: 2
-k: 2
-eval_episodes: 1
-horizon: 30
-selector_epochs: 1
-workers: 2
-"""
 
 pytestmark = pytest.mark.slow
 

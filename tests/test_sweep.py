@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import TINY_RUN
 from flows.caching import Artifact, copy_artifact, find_reusable, make_artifact, record_output, write_manifest
 from flows.sweep import load_sweep
 from seil_core.config import ConfigError
@@ -95,28 +96,16 @@ def test_reuse_skips_the_output_itself(tmp_path):
 
 TINY_SWEEP = """\
 base: tiny.yaml
+run: {k: 1}
 rows:
   ascending: {scheme: ascending}
   uniform: {scheme: uniform}
-"""
-TINY = """\
-suite: libero_object
-tasks: [0, 1]
-shots: 1
-train_steps: 20
-rounds: 1
-rollouts_per_model: 2
-k: 1
-eval_episodes: 1
-horizon: 30
-selector_epochs: 1
-workers: 2
 """
 
 
 @pytest.mark.slow
 def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
-    _write(tmp_path / "tiny.yaml", TINY)
+    _write(tmp_path / "tiny.yaml", TINY_RUN)
     sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
     env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
     cmd = [str(Path(sys.executable).with_name("seil")), "sweep", "--config", str(sweep), "--root", str(tmp_path / "art")]
