@@ -6,7 +6,11 @@ mode, one state token (ee pose + object states MLP), followed by a learned actio
 sequence starts with the instruction's prompt token. A causal GPT reads it; the output at each
 action token goes through a deterministic MLP head with tanh to a chunk of `chunk` normalised
 actions. At inference (`PolicyRunner`) the chunks predicted at successive steps are combined by
-ACT-style temporal aggregation.
+ACT-style temporal aggregation. The gripper dimension of the action sent to the env is snapped to
+-1 (open), 0 (hold) or +1 (close), the three commands robosuite's Panda gripper distinguishes: it
+integrates only the action's sign, so a regressed 0.02 where the demos held still (a pre-shaped
+grasp, as the scripted experts use for bowls) closes the hand (libero_spatial round-0 policy,
+seed 0: 0% without the snap, 10% with it, the same checkpoint and states).
 
 Checkpoints are written by `seil_core.train`; `load_policy` turns one into a `PolicyRunner` (the
 base weights, or the EMA copy with `ema=True`).
@@ -363,16 +367,28 @@ class PolicyRunner:
         return self.normalizer.unnormalize("action", chunk)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """The (7,) action for this step (float64, un-normalised), by the runner's execution mode."""
+        """The (7,) action for this step (float64, un-normalised), by the runner's execution mode,
+        its gripper command snapped to -1, 0 or +1 (`snap_gripper`)."""
         if self.execution == "aggregate":
-            return self._aggregator.step(self.predict_chunk(obs))
-        if self.execution == "first":
-            return self.predict_chunk(obs)[0].astype(np.float64)
-        if self._queue:
-            self._observe(obs)  # the history still sees every frame
+            action = self._aggregator.step(self.predict_chunk(obs))
+        elif self.execution == "first":
+            action = self.predict_chunk(obs)[0].astype(np.float64)
         else:
-            self._queue.extend(self.predict_chunk(obs).astype(np.float64))
-        return self._queue.popleft()
+            if self._queue:
+                self._observe(obs)  # the history still sees every frame
+            else:
+                self._queue.extend(self.predict_chunk(obs).astype(np.float64))
+            action = self._queue.popleft()
+        return snap_gripper(action)
+
+
+def snap_gripper(action: np.ndarray) -> np.ndarray:
+    """A copy of `action` whose last (gripper) entry is the nearest of -1, 0, +1: open, hold, close.
+    robosuite's Panda gripper moves its finger target a fixed step per env step in the direction
+    of the action's sign, so any non-zero value is a full-speed open or close; only exactly 0 holds."""
+    out = np.array(action, dtype=np.float64, copy=True)
+    out[-1] = float(np.round(np.clip(out[-1], -1.0, 1.0)))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- checkpoints

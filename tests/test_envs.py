@@ -187,6 +187,20 @@ def test_horizon_ends_the_episode(env):
         env.spec = spec
 
 
+def test_gripper_holds_only_at_exactly_zero(env):
+    """Why the policy snaps its gripper command (seil_core.policy.snap_gripper): robosuite's Panda
+    gripper integrates the action's sign, so a small positive value closes the hand like +1."""
+    def width_after(g: float, steps: int = 8) -> float:
+        env.reset(0)
+        for _ in range(steps):
+            env.step(np.array([0, 0, 0, 0, 0, 0, g]))
+        return float(np.sum(np.abs(env.gripper_qpos())))
+    open_width = width_after(0.0)
+    assert open_width > 0.035  # held fully open
+    assert width_after(0.02) < open_width - 0.02  # a "small" 0.02 closes it
+    assert width_after(0.02) == pytest.approx(width_after(1.0), abs=1e-3)  # as fast as +1
+
+
 def test_bad_actions_are_refused(env):
     env.reset(0)
     with pytest.raises(ValueError, match=r"shape \(7,\).*got shape \(6,\)"):

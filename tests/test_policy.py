@@ -9,7 +9,7 @@ from torch import nn
 from seil_core.ema import EMA
 from seil_core.normalize import Normalizer
 from seil_core.policy import (BakuPolicy, PolicyError, PolicyRunner, TemporalAggregator, load_policy,
-                              resize_images)
+                              resize_images, snap_gripper)
 from seil_core.policy_config import PolicyConfig
 
 TINY = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, image_channels=8,
@@ -156,6 +156,16 @@ def test_execution_modes():
     assert a1[0] == pytest.approx((w[0] * 1 + w[1] * 100) / w.sum())
     with pytest.raises(ValueError, match="execution must be one of aggregate, chunk, first; got 'all'"):
         agg.execution = "all"
+
+
+def test_gripper_command_snapped_to_open_hold_close():
+    a = np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0, 0.02])
+    out = snap_gripper(a)
+    assert out.tolist() == [0.3, -0.2, 0.1, 0.0, 0.0, 0.0, 0.0] and a[-1] == 0.02  # a copy
+    assert [snap_gripper(np.r_[np.zeros(6), g])[-1] for g in (-3, -0.7, -0.4, 0.49, 0.6, 5)] == [-1, -1, 0, 0, 1, 1]
+    agg = _runner("aggregate")  # the scripted chunks' gripper entries: 0, then ~50
+    agg.reset(3)
+    assert [agg.act(_step_obs())[-1] for _ in range(2)] == [0.0, 1.0]
 
 
 def test_runner_errors():
