@@ -5,6 +5,8 @@ Heavy imports (torch, simulator, prefect) happen inside the commands, so `seil -
 from __future__ import annotations
 
 import os
+import signal
+import sys
 from pathlib import Path
 from typing import Optional
 
@@ -35,6 +37,13 @@ def prefect_env(root: str | Path = "artifacts") -> None:
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
 
+def exit_on_sigterm() -> None:
+    """Turn SIGTERM (`kill`, a scheduler's stop) into a normal exit, as Ctrl-C already is: the flow
+    unwinds, Prefect marks the run crashed and stops its temporary server, instead of the process
+    vanishing and leaving that server (a uvicorn child) running. Finished stages stay done either way."""
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+
+
 @app.command("evolve")
 def evolve_cmd(
     config: Path = typer.Option(..., help="Run config YAML (see configs/)."),
@@ -59,6 +68,7 @@ def evolve_cmd(
                     "roots work for stores (seil_core.artifacts) but not yet for runs", fg=typer.colors.RED, err=True)
         raise typer.Exit(2)
     prefect_env(root)
+    exit_on_sigterm()
     from flows.evolve import evolve
 
     summary = evolve(cfg, name=name or config.stem, root=root, dask_address=dask_address, dask_local=dask_local)
@@ -97,9 +107,11 @@ def sweep_cmd(
         artifacts = ArtifactRoot(root)
         for r in runs:
             done = finished(Path(artifacts.run_dir(r.run)), r.config)
-            typer.echo(f"{'finished' if done else 'to run  '}  {r.run}")
+            typer.echo(f"{'finished' if done else 'to run  ' if done is False else 'to rerun'}  {r.run}"
+                       + ("  (finished by other stage code; only changed stages recompute)" if done is None else ""))
         return
     prefect_env(root)
+    exit_on_sigterm()
     from flows.sweep import sweep
 
     record = sweep(str(config), root=root, seeds=seeds)

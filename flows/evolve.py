@@ -23,7 +23,7 @@ from prefect import flow, get_run_logger
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from flows.caching import Artifact
-from flows.stages import run_stage, say
+from flows.stages import run_stage, say, stages_code
 from seil_core.artifacts import ArtifactRoot
 from seil_core.config import RunConfig
 
@@ -214,7 +214,8 @@ def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts", dask_
 
     summary = {"name": name, "run_dir": str(run_dir), "config": config.model_dump(),
                "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
-               "run_stages": stages, "started": t0, "wall_seconds": time.time() - t0}
+               "run_stages": stages, "started": t0, "wall_seconds": time.time() - t0,
+               "code": stages_code()}  # the stages' code: a sweep re-runs a run finished by other code
     from flows.report import publish
 
     publish(summary, run_dir)

@@ -18,8 +18,8 @@ from typing import Any, Callable
 from prefect import task
 from prefect.futures import PrefectFuture
 
-from flows.caching import (Artifact, Kind, StageKeyPolicy, copy_artifact, find_reusable, make_artifact, manifest_path,
-                           record_output, stage_key, valid_output, write_manifest)
+from flows.caching import (Artifact, Kind, StageKeyPolicy, code_hash, copy_artifact, find_reusable, make_artifact,
+                           manifest_path, record_output, stage_key, valid_output, write_manifest)
 from seil_core.config import RunConfig
 
 
@@ -165,6 +165,11 @@ STAGES = {s.name: s for s in [
                                           "envs.libero_env"),
           ("suite", "tasks", "eval_episodes", "eval_eaug_magnitude", "seed", "horizon")),
 ]}
+
+
+def stages_code() -> str:
+    """One hash of the source of every module any stage runs (the code part of all stage keys)."""
+    return code_hash(tuple(sorted({m for s in STAGES.values() for m in s.modules})))
 
 
 @task(cache_policy=StageKeyPolicy(), persist_result=True)

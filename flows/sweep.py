@@ -5,8 +5,9 @@ A sweep config (`configs/sweeps/*.yaml`) starts every run from one run config (`
 sweep-wide overrides (`run`), then the row's overrides. A row is a mapping of RunConfig fields or the
 path of a config file whose own fields (not those it `extends`) are the overrides: the ablation
 files in configs/ablation/ are rows. Runs go in seed-major order, so a sweep stopped early has whole
-seeds. A run whose summary says it finished with the same config is never started again; any other
-run re-enters `evolve`, which resumes it from its cached stages. Runs of one root share identical
+seeds. A run whose summary says it finished with the same config and the same stage code is never
+started again; any other run re-enters `evolve`, which resumes it from its cached stages (after a
+code change, only the stages whose modules changed recompute). Runs of one root share identical
 stages (the rows' common round 0, the schemes' common rollouts) through the stage index.
 
     artifacts/sweeps/<sweep>/sweep.json    the runs (suite, shots, row, seed, run folder, status)
@@ -25,7 +26,7 @@ import pydantic
 import yaml
 from prefect import flow, get_run_logger
 
-from flows.stages import say
+from flows.stages import say, stages_code
 from seil_core.artifacts import ArtifactRoot
 from seil_core.config import ConfigError, RunConfig, _load_yaml, format_validation_error
 
@@ -113,13 +114,17 @@ def sweep_name(path: str | Path) -> str:
     return Path(path).stem
 
 
-def finished(run_dir: Path, cfg: RunConfig) -> bool:
-    """True when the run folder holds a summary of a finished run with exactly this config."""
+def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
+    """True when the run folder holds a summary of a finished run with exactly this config, made by
+    the stages' current code; None when it was made by other code (re-running it recomputes only
+    the stages whose code changed); False otherwise."""
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
         return False
-    return summary.get("config") == json.loads(cfg.model_dump_json())
+    if summary.get("config") != json.loads(cfg.model_dump_json()):
+        return False
+    return True if summary.get("code") == stages_code() else None
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -147,14 +152,16 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
                                "shots": r.shots, "row": r.row, "seed": r.seed, "status": "pending"})
     _write_json(folder / "sweep.json", record)
     for i, (r, entry) in enumerate(zip(runs, record["runs"]), 1):
-        if finished(Path(entry["run_dir"]), r.config):
+        done = finished(Path(entry["run_dir"]), r.config)
+        if done:
             entry["status"] = "finished"
             say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
             continue
         if seeds is not None and r.seed not in seeds:
-            entry["status"] = "not run (seed not selected)"
+            entry["status"] = "not run (seed not selected)" + (" (finished by other code)" if done is None else "")
             continue
-        say(f"[{i}/{len(runs)}] {r.run}: {r.suite}, {r.shots} shot(s), row {r.row}, seed {r.seed}")
+        say(f"[{i}/{len(runs)}] {r.run}: {r.suite}, {r.shots} shot(s), row {r.row}, seed {r.seed}"
+            + (" (finished before by other stage code: resuming, only changed stages recompute)" if done is None else ""))
         t0 = time.time()
         try:
             summary = evolve.with_options(flow_run_name=r.run)(r.config, name=r.run, root=root)

@@ -20,7 +20,8 @@ out.mkdir(parents=True, exist_ok=True)
 for entry in sweep["runs"]:
     src, dst = Path(entry["run_dir"]), Path("results/runs") / entry["run"]
     entry["run_dir"] = str(dst)
-    if not (src / "summary.json").is_file():
+    shutil.rmtree(dst, ignore_errors=True)  # a copy made by other code must not outlive its run
+    if entry["status"] != "finished" or not (src / "summary.json").is_file():
         continue
     for f in [src / "summary.json", src / "config.yaml", *sorted(src.glob("round-*/eval-*.json"))]:
         (dst / f.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)

@@ -89,3 +89,40 @@ def test_kill_resume_and_stale_artifact(tmp_path):
     out, _ = _evolve(tmp_path, env).communicate(timeout=900)
     cached = _cached(run_dir)
     assert not cached["r1:train-policy"] and cached["r0:merge-pool"], cached
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_sigterm_stops_the_run_and_its_prefect_server(tmp_path):
+    """`kill` (SIGTERM) mid-stage: the command exits with 143 and leaves nothing running in its
+    process group (Prefect's temporary server included); the next run resumes as after a crash."""
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    policy = tmp_path / "art" / "runs" / "tiny" / "round-000" / "policy.stage.json"
+    proc = _evolve(tmp_path, env)
+    deadline = time.monotonic() + 600
+    while not policy.exists():
+        assert proc.poll() is None, proc.stdout.read()
+        assert time.monotonic() < deadline, "round 0's policy never finished"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    try:
+        rc = proc.wait(120)
+        deadline = time.monotonic() + 30
+        while _group_alive(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        left = _group_alive(proc.pid)
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert rc == 143, proc.stdout.read()
+    assert not left, "processes of the killed run were still running 30 s after it exited"
+    out, _ = _evolve(tmp_path, env).communicate(timeout=900)
+    assert "round 1: SR base" in out, out
+    assert _cached(tmp_path / "art" / "runs" / "tiny")["r0:train-policy"]

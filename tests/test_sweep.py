@@ -127,3 +127,17 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     again = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stdout + again.stderr
     assert again.stdout.count("finished before, not rerun") == 2, again.stdout
+    # A run finished by other stage code re-enters evolve; its stages, whose keys still hold, are
+    # not recomputed (Prefect's cache), and its summary then names the current code.
+    summary_path = Path(record["runs"][0]["run_dir"]) / "summary.json"
+    stale = {**first, "code": "0123456789abcdef"}
+    summary_path.write_text(json.dumps(stale))
+    third = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert third.returncode == 0, third.stdout + third.stderr
+    assert third.stdout.count("finished before, not rerun") == 1, third.stdout
+    assert "finished before by other stage code: resuming" in third.stdout, third.stdout
+    redone = json.loads(summary_path.read_text())
+    assert redone["code"] == first["code"] != stale["code"]
+    stages = [redone["run_stages"]["expert-demos"], *redone["rounds"][0]["stages"].values()]
+    assert all(s["cached"] for s in stages), stages
+    assert redone["rounds"][0]["success_rate"] == first["rounds"][0]["success_rate"]
