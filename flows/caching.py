@@ -22,6 +22,8 @@ from typing import Any, Literal
 import pydantic
 from prefect.cache_policies import CachePolicy
 
+from seil_core.artifacts import write_json
+
 Kind = Literal["store", "checkpoint", "selector", "json"]
 
 
@@ -103,10 +105,7 @@ def manifest_path(out: str | Path) -> Path:
 
 
 def write_manifest(artifact: Artifact, key: str) -> None:
-    mp = manifest_path(artifact.path)
-    tmp = mp.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"key": key, "artifact": artifact.model_dump()}, indent=1))
-    os.replace(tmp, mp)
+    write_json(manifest_path(artifact.path), {"key": key, "artifact": artifact.model_dump()})
 
 
 def valid_output(out: str | Path, key: str) -> Artifact | None:
@@ -155,9 +154,7 @@ def record_output(index: str | Path, key: str, out: str | Path) -> None:
         paths = []
     out = str(Path(out).resolve())
     paths = [p for p in paths if p != out] + [out]
-    tmp = f.with_name(f".{f.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(paths))
-    os.replace(tmp, f)
+    write_json(f, paths, indent=None)
 
 
 def find_reusable(index: str | Path, key: str, out: str | Path) -> Artifact | None:

@@ -18,6 +18,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable
 
+from seil_core.artifacts import write_json
+
 MODELS = ("base", "ema")
 VIEWS = {"official": "success_rate", "perturbed": "success_rate_perturbed"}  # view -> summary key
 VIEW_TITLES = {"official": "Official initial states",
@@ -130,7 +132,7 @@ def markdown(summary: dict) -> str:
 def publish(summary: dict[str, Any], run_dir: Path) -> None:
     """Write summary.json, report.md and sr.png under the run folder and post the table to Prefect."""
     summary["prefect_share"] = prefect_share(summary)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    write_json(run_dir / "summary.json", summary)
     (run_dir / "report.md").write_text(markdown(summary) + "\n")
     plot(summary, run_dir / "sr.png")
     from prefect.artifacts import create_markdown_artifact, create_table_artifact

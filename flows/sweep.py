@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any, Literal, Optional, Union
@@ -27,7 +26,7 @@ import yaml
 from prefect import flow, get_run_logger
 
 from flows.stages import say, stages_code
-from seil_core.artifacts import ArtifactRoot
+from seil_core.artifacts import ArtifactRoot, write_json
 from seil_core.config import ConfigError, RunConfig, _load_yaml, format_validation_error
 
 Suite = Literal["libero_spatial", "libero_object", "libero_goal", "libero_10"]
@@ -127,12 +126,6 @@ def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
     return True if summary.get("code") == stages_code() else None
 
 
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=1, default=str) + "\n")
-    os.replace(tmp, path)
-
-
 @flow(name="seil-sweep", log_prints=True)
 def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] = None) -> dict[str, Any]:
     """Every run of the sweep at `config_path`, one after another (each stage already uses the
@@ -150,7 +143,7 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
     for r in runs:
         record["runs"].append({"run": r.run, "run_dir": artifacts.run_dir(r.run), "suite": r.suite,
                                "shots": r.shots, "row": r.row, "seed": r.seed, "status": "pending"})
-    _write_json(folder / "sweep.json", record)
+    write_json(folder / "sweep.json", record)
     for i, (r, entry) in enumerate(zip(runs, record["runs"]), 1):
         done = finished(Path(entry["run_dir"]), r.config)
         if done:
@@ -173,7 +166,7 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
             entry["status"] = "finished"
             say(f"[{i}/{len(runs)}] {r.run}: round 0 SR {summary['rounds'][0]['success_rate']['base']:.1%} -> "
                   f"round {last['round']} {last['success_rate']['base']:.1%} ({time.time() - t0:.0f} s)")
-        _write_json(folder / "sweep.json", record)
+        write_json(folder / "sweep.json", record)
     record["wall_seconds"] = time.time() - record["started"]
-    _write_json(folder / "sweep.json", record)
+    write_json(folder / "sweep.json", record)
     return record
