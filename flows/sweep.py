@@ -149,10 +149,14 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
         if done:
             entry["status"] = "finished"
             say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
+            write_json(folder / "sweep.json", record)
             continue
         if seeds is not None and r.seed not in seeds:
             entry["status"] = "not run (seed not selected)" + (" (finished by other code)" if done is None else "")
+            write_json(folder / "sweep.json", record)
             continue
+        entry["status"] = "running"
+        write_json(folder / "sweep.json", record)
         say(f"[{i}/{len(runs)}] {r.run}: {r.suite}, {r.shots} shot(s), row {r.row}, seed {r.seed}"
             + (" (finished before by other stage code: resuming, only changed stages recompute)" if done is None else ""))
         t0 = time.time()

@@ -14,15 +14,20 @@ collect() {  # collect SWEEP: the sweep's records from artifacts/ into results/
   .venv/bin/python - "$1" <<'PY'
 import json, shutil, sys
 from pathlib import Path
+from flows.sweep import finished, load_sweep
 sweep = json.loads(Path(f"artifacts/sweeps/{sys.argv[1]}/sweep.json").read_text())
+configs = {r.run: r.config for r in load_sweep(sweep["config_path"])[1]}
 out = Path(f"results/sweeps/{sweep['name']}")
 out.mkdir(parents=True, exist_ok=True)
 for entry in sweep["runs"]:
     src, dst = Path(entry["run_dir"]), Path("results/runs") / entry["run"]
     entry["run_dir"] = str(dst)
     shutil.rmtree(dst, ignore_errors=True)  # a copy made by other code must not outlive its run
-    if entry["status"] != "finished" or not (src / "summary.json").is_file():
+    if not finished(src, configs[entry["run"]]):  # by this config and the current stage code
+        if entry["status"] == "finished":
+            entry["status"] = "not finished by the current stage code"
         continue
+    entry["status"] = "finished"
     for f in [src / "summary.json", src / "config.yaml", *sorted(src.glob("round-*/eval-*.json"))]:
         (dst / f.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(f, dst / f.relative_to(src))
