@@ -41,8 +41,10 @@ step() {  # step SWEEP SEED
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
 
-step cpu-components 0
+# Table I first (re-made after the gripper snap, commit 90e419b), then the ablations (their committed
+# records were made before it, at commit a9694d8: re-running them here recomputes them).
 step cpu-table1 0
-step cpu-schemes 0
 step cpu-table1 1
 step cpu-table1 2
+step cpu-components 0
+step cpu-schemes 0
