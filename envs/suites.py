@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -43,12 +44,18 @@ def _check_suite(suite: str) -> str:
     return suite
 
 
+# redirect_stdout swaps the process-wide sys.stdout: two threads inside it at once (a round's base
+# and EMA evaluations start together) can restore each other's StringIO, after which every later
+# progress line of the process vanished. One thread at a time, and the swaps nest.
+_QUIET = threading.Lock()
+
+
 @lru_cache(maxsize=None)
 def _benchmark(suite: str):
     from libero.libero import benchmark
 
     # The benchmark constructor prints its task order; keep that out of our logs.
-    with contextlib.redirect_stdout(io.StringIO()):
+    with _QUIET, contextlib.redirect_stdout(io.StringIO()):
         return benchmark.get_benchmark_dict()[suite](task_order_index=0)
 
 

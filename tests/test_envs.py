@@ -39,6 +39,44 @@ def test_suites_have_ten_tasks_with_instructions_and_50_init_states():
         "pick up the alphabet soup and place it in the basket")
 
 
+def test_suite_lookups_from_threads_leave_stdout_alone(monkeypatch):
+    """A round's base and EMA evaluations look their suite up at the same moment, in two threads;
+    the benchmark's print is silenced by swapping sys.stdout, which must come back every time (the
+    benchmark made slow here, so that the two swaps overlap unless they are serialised)."""
+    import sys
+    import threading
+    import time
+
+    from libero.libero import benchmark
+
+    from envs import suites
+
+    def slow_benchmark(task_order_index):
+        print("[info] task order")
+        time.sleep(0.05)
+        return object()
+
+    monkeypatch.setattr(benchmark, "get_benchmark_dict", lambda: {"libero_object": slow_benchmark})
+    before = sys.stdout
+    barrier = threading.Barrier(2)
+
+    def lookup():
+        barrier.wait()
+        suites._benchmark("libero_object")
+
+    suites._benchmark.cache_clear()
+    try:
+        threads = [threading.Thread(target=lookup) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sys.stdout is before
+    finally:
+        sys.stdout = before
+        suites._benchmark.cache_clear()
+
+
 def test_unknown_suite_or_task_lists_valid_names():
     with pytest.raises(ValueError, match="libero_spatial, libero_object, libero_goal, libero_10"):
         list_tasks("libero_100")
