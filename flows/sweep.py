@@ -165,6 +165,10 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
         except Exception as e:  # one broken run must not lose the sweep: it is reported, the rest go on
             logger.error(f"{r.run} failed: {type(e).__name__}: {e}")
             entry["status"] = f"failed: {type(e).__name__}: {e}"
+        except BaseException:  # Ctrl-C or SIGTERM: the record must not say "running" after the process is gone
+            entry["status"] = "stopped (interrupted; re-running the sweep resumes it)"
+            write_json(folder / "sweep.json", record)
+            raise
         else:
             last = summary["rounds"][-1]
             entry["status"] = "finished"

@@ -42,9 +42,11 @@ step() {  # step SWEEP SEED
 }
 
 # Table I first (re-made after the gripper snap, commit 90e419b), then the ablations (their committed
-# records were made before it, at commit a9694d8: re-running them here recomputes them).
+# records were made before it, at commit a9694d8: re-running them here recomputes them). The schemes
+# go before the components: they share round 0's recorded rollouts with Table I's libero_object
+# 1-shot seed 0, so each row costs one selection, one training and one evaluation.
 step cpu-table1 0
 step cpu-table1 1
 step cpu-table1 2
-step cpu-components 0
 step cpu-schemes 0
+step cpu-components 0

@@ -141,3 +141,33 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     stages = [redone["run_stages"]["expert-demos"], *redone["rounds"][0]["stages"].values()]
     assert all(s["cached"] for s in stages), stages
     assert redone["rounds"][0]["success_rate"] == first["rounds"][0]["success_rate"]
+
+
+STOPPING_SWEEP = """\
+import sys
+import flows.evolve
+from flows.sweep import sweep
+
+class Interrupted:  # an evolve run stopped by Ctrl-C (SIGTERM reaches it as SystemExit, also a BaseException)
+    def with_options(self, **kw):
+        def run(*a, **k):
+            raise KeyboardInterrupt
+        return run
+
+flows.evolve.evolve = Interrupted()
+try:
+    sweep(sys.argv[1], root=sys.argv[2])
+except KeyboardInterrupt:
+    sys.exit(130)
+"""
+
+
+def test_interrupted_sweep_records_the_run_as_stopped(tmp_path):
+    _write(tmp_path / "tiny.yaml", TINY_RUN)
+    sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    done = subprocess.run([sys.executable, "-c", STOPPING_SWEEP, str(sweep), str(tmp_path / "art")],
+                          env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 130, done.stdout + done.stderr
+    record = json.loads((tmp_path / "art" / "sweeps" / "mini" / "sweep.json").read_text())
+    assert [r["status"].split(" ")[0] for r in record["runs"]] == ["stopped", "pending"], record["runs"]
