@@ -19,14 +19,12 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco/robosuite are imported: headless GL
 
-import contextlib
-import io
 from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
-from envs.suites import SETTLE_STEPS, SUITES, TaskSpec, get_task, init_states, list_tasks
+from envs.suites import SETTLE_STEPS, SUITES, TaskSpec, get_task, init_states, list_tasks, quiet_stdout
 
 if TYPE_CHECKING:
     from envs.eaug import EAug
@@ -101,7 +99,7 @@ class LiberoEnv:
         rng_state = np.random.get_state()
         np.random.seed(FIXTURE_SEED)
         try:
-            with contextlib.redirect_stdout(io.StringIO()):
+            with quiet_stdout():
                 wrapper = ControlEnv(bddl_file_name=spec.bddl_file, use_camera_obs=False,
                                      has_renderer=False, has_offscreen_renderer=False,
                                      hard_reset=False, ignore_done=True,

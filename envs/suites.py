@@ -50,12 +50,19 @@ def _check_suite(suite: str) -> str:
 _QUIET = threading.Lock()
 
 
+@contextlib.contextmanager
+def quiet_stdout():
+    """Swallow what LIBERO and robosuite print while constructing things (thread-safe, see _QUIET)."""
+    with _QUIET, contextlib.redirect_stdout(io.StringIO()):
+        yield
+
+
 @lru_cache(maxsize=None)
 def _benchmark(suite: str):
     from libero.libero import benchmark
 
     # The benchmark constructor prints its task order; keep that out of our logs.
-    with _QUIET, contextlib.redirect_stdout(io.StringIO()):
+    with quiet_stdout():
         return benchmark.get_benchmark_dict()[suite](task_order_index=0)
 
 

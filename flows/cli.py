@@ -87,6 +87,7 @@ def sweep_cmd(
     config: Path = typer.Option(..., help="Sweep config YAML (see configs/sweeps/)."),
     root: str = typer.Option("artifacts", help="Artifact root folder."),
     seeds: Optional[list[int]] = typer.Option(None, "--seed", help="Run only this seed (repeatable); default: all of the sweep's."),
+    suites: Optional[list[str]] = typer.Option(None, "--suite", help="Run only this suite (repeatable); default: all of the sweep's."),
     dry_run: bool = typer.Option(False, help="List the runs and whether each is finished, run nothing."),
 ) -> None:
     """Run a sweep: the product of suites x shots x ablation rows x seeds, each an evolve run with its
@@ -101,6 +102,13 @@ def sweep_cmd(
     except ConfigError as e:
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
         raise typer.Exit(2)
+    for what, asked, valid in (("--seed", seeds, sorted({r.seed for r in runs})),
+                               ("--suite", suites, sorted({r.suite for r in runs}, key=[r.suite for r in runs].index))):
+        bad = [a for a in asked or [] if a not in valid]
+        if bad:
+            typer.secho(f"error: {what} {', '.join(map(str, bad))}: not in {config} (its values: "
+                        f"{', '.join(map(str, valid))})", fg=typer.colors.RED, err=True)
+            raise typer.Exit(2)
     if dry_run:
         from seil_core.artifacts import ArtifactRoot
 
@@ -114,7 +122,7 @@ def sweep_cmd(
     exit_on_sigterm()
     from flows.sweep import sweep
 
-    record = sweep(str(config), root=root, seeds=seeds)
+    record = sweep(str(config), root=root, seeds=seeds, suites=suites)
     typer.echo("")
     for entry in record["runs"]:
         typer.echo(f"{entry['status']:<10.10}  {entry['run']}")

@@ -127,9 +127,10 @@ def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
 
 
 @flow(name="seil-sweep", log_prints=True)
-def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] = None) -> dict[str, Any]:
+def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] = None,
+          suites: Optional[list[str]] = None) -> dict[str, Any]:
     """Every run of the sweep at `config_path`, one after another (each stage already uses the
-    machine's workers). `seeds`: only these of the sweep's seeds (the rest are listed as not run)."""
+    machine's workers). `seeds`, `suites`: only these of the sweep's (the rest are listed as not run)."""
     from flows.evolve import evolve
 
     logger = get_run_logger()
@@ -151,8 +152,11 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
             say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
             write_json(folder / "sweep.json", record)
             continue
-        if seeds is not None and r.seed not in seeds:
-            entry["status"] = "not run (seed not selected)" + (" (finished by other code)" if done is None else "")
+        skipped = [what for what, keep in (("seed", seeds is None or r.seed in seeds),
+                                           ("suite", suites is None or r.suite in suites)) if not keep]
+        if skipped:
+            entry["status"] = (f"not run ({' and '.join(skipped)} not selected)"
+                               + (" (finished by other code)" if done is None else ""))
             write_json(folder / "sweep.json", record)
             continue
         entry["status"] = "running"

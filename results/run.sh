@@ -35,18 +35,22 @@ for entry in sweep["runs"]:
 PY
 }
 
-step() {  # step SWEEP SEED
-  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --seed "$2" || true  # a failed run is listed, not fatal
+step() {  # step SWEEP SEED [SUITE]
+  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --seed "$2" ${3:+--suite "$3"} || true  # a failed run is listed, not fatal
   collect "$1"
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
 
-# Table I first (re-made after the gripper snap, commit 90e419b), then the ablations (their committed
-# records were made before it, at commit a9694d8: re-running them here recomputes them). The schemes
-# go before the components: they share round 0's recorded rollouts with Table I's libero_object
-# 1-shot seed 0, so each row costs one selection, one training and one evaluation.
-step cpu-table1 0
-step cpu-table1 1
-step cpu-table1 2
+# Table I first, libero_object before libero_spatial (a spatial run takes ~2x an object run), then
+# the ablations. All of it was re-made after the cpu preset's cosine lr decay (the records made
+# before it, at a constant lr and before the gripper snap, are in results/archive/). The schemes go
+# before the components: they share round 0's recorded rollouts with Table I's libero_object 1-shot
+# seed 0, so each row costs one selection, one training and one evaluation.
+step cpu-table1 0 libero_object
+step cpu-table1 1 libero_object
+step cpu-table1 2 libero_object
+step cpu-table1 0 libero_spatial
+step cpu-table1 1 libero_spatial
+step cpu-table1 2 libero_spatial
 step cpu-schemes 0
 step cpu-components 0

@@ -13,8 +13,6 @@ each task; only those episodes render (state mode renders nothing otherwise).
 """
 from __future__ import annotations
 
-import json
-import os
 import time
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
@@ -24,6 +22,7 @@ from typing import Any
 
 from envs.eaug import EAug
 from envs.workers import Job, WorkerPool
+from seil_core.artifacts import write_json
 from seil_core.rollout import (
     _EVAL, EpisodeOutcome, EpisodeSpec, check_run_args, episode_seed, outcome_of, pool_for,
 )
@@ -116,9 +115,4 @@ def evaluate(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int 
 
 def write_results(results: dict, path: str | Path) -> Path:
     """The results JSON at `path`, written beside it and moved into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(results, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_json(path, results, indent=2)

@@ -12,14 +12,17 @@ Two presets share one code path (`PolicyConfig.preset(name)`):
   its min/max statistics to 0/1, i.e. no normalisation at all (LIBERO actions are already in
   [-1, 1]): `action_norm="none"`, `obs_norm="none"` here too.
 - ``cpu``: the same modules sized for a 2-core CPU: state observations (proprio token + a state
-  token from ee_states and object_states), GPT 2 layers x 128 (tokens 128), batch 64, lr 1e-3,
-  3000 steps (~35 ms a step on one core: about 2 minutes), min/max-scaled actions, standardised
-  inputs, L1 loss. Measured on 1-shot libero_object scripted demos (5 official initial states per
-  task, horizon 300): MSE gave base / EMA 44 / 16 % success, L1 50 / 62 %.
+  token from ee_states and object_states), GPT 2 layers x 128 (tokens 128), batch 64, lr 1e-3 with
+  a cosine decay to 0, 3000 steps (~35 ms a step on one core: about 2 minutes), min/max-scaled
+  actions, standardised inputs, L1 loss. Measured on 1-shot libero_object scripted demos (5 official
+  initial states per task, horizon 300): MSE gave base / EMA 44 / 16 % success, L1 50 / 62 %. At
+  a constant 1e-3 the last iterate is noisy: a SEIL round's base model fell where its EMA copy held
+  (libero_object 2 shots, seed 1, round 1 retrained on the same pool, 50 official episodes: constant
+  44 %, cosine 66-68 %; `bench/lr_schedule.py`). BAKU's 600k steps at 1e-4 (``paper``) stay constant.
 
 Training-only fields (`TRAINING_FIELDS`) may differ between a checkpoint and a resumed run where
-they do not change the result of a step (`steps`, `checkpoint_every`, `log_every`); every other
-field must match exactly.
+they do not change the result of a step (`steps`, `checkpoint_every`, `log_every`; `steps` only at a
+constant lr: a cosine schedule's lr at every step depends on it); every other field must match exactly.
 """
 from __future__ import annotations
 
@@ -67,7 +70,8 @@ class PolicyConfig(pydantic.BaseModel):
     # ---- training
     loss: Literal["mse", "l1"] = "mse"  # on normalised actions; BAKU's -log N(a; mu, 0.1) is MSE x 50 + const
     batch_size: int = 64  # samples per step (BAKU: 64)
-    lr: float = 1e-4  # AdamW learning rate, constant (BAKU: 1e-4, no schedule)
+    lr: float = 1e-4  # AdamW learning rate (BAKU: 1e-4, no schedule)
+    lr_schedule: Literal["constant", "cosine"] = "constant"  # 'cosine': lr * (1 + cos(pi * step / steps)) / 2
     weight_decay: float = 1e-4  # AdamW weight decay (BAKU: 1e-4)
     ema_decay: float = 0.999  # M_aug decay: theta_ema = tau * theta_ema + (1 - tau) * theta per step (SEIL: 0.999)
     ema_warmup: bool = True  # decay min(tau, (1+n)/(10+n)) at update n (timm/diffusion_policy); false: tau from step 1
@@ -166,7 +170,8 @@ class PolicyConfig(pydantic.BaseModel):
 
     def architecture(self) -> dict[str, Any]:
         """The fields a checkpoint and a run resuming it must share (all but TRAINING_FIELDS)."""
-        return self.model_dump(exclude=set(TRAINING_FIELDS))
+        # A cosine schedule's lr at each step depends on `steps`: then it must match too.
+        return self.model_dump(exclude=set(TRAINING_FIELDS) - ({"steps"} if self.lr_schedule == "cosine" else set()))
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> PolicyConfig:
@@ -180,7 +185,8 @@ _PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "cpu": dict(
         obs_mode="state", n_layer=2, n_head=4, n_embd=128, repr_dim=128, lang_hidden=128, image_channels=16,
-        image_size=64, action_norm="minmax", obs_norm="standard", loss="l1", batch_size=64, lr=1e-3, steps=3000,
+        image_size=64, action_norm="minmax", obs_norm="standard", loss="l1", batch_size=64, lr=1e-3,
+        lr_schedule="cosine", steps=3000,
         checkpoint_every=1000,
     ),
 }

@@ -15,6 +15,7 @@ in exactly the weights an uninterrupted run with the same seed reaches (tests/te
 """
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import random
@@ -181,9 +182,11 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
         diff = _config_diff(prev_config.architecture(), config.architecture())
         pool_diff = _config_diff(previous["pool"], pool_id)
         if diff or pool_diff:
+            why = (" (a cosine lr schedule is fixed by its steps: a run cannot be extended)"
+                   if diff.startswith("steps:") and ";" not in diff else "")
             raise PolicyError(f"{latest}: holds a checkpoint of another {'config' if diff else 'pool'} "
-                              f"({diff or pool_diff}); {'resuming' if resume else 'starting over'} here would "
-                              "overwrite it: pass another out_dir, or remove it")
+                              f"({diff or pool_diff}){why}; {'resuming' if resume else 'starting over'} here "
+                              "would overwrite it: pass another out_dir, or remove it")
         if not resume:
             previous = None
         elif previous["step"] > config.steps:
@@ -256,6 +259,8 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
             loss = _loss(model, batch, config.loss)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            for group in optimizer.param_groups:
+                group["lr"] = lr_at(config, step)
             optimizer.step()
             ema.update(model)
             step += 1
@@ -273,6 +278,13 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
                 _save_atomic(checkpoint(), out / checkpoint_name(step))
                 _copy_atomic(out / checkpoint_name(step), latest)
     return out / checkpoint_name(step)
+
+
+def lr_at(config: PolicyConfig, step: int) -> float:
+    """The learning rate of optimizer step `step` (0-based): constant, or cosine from lr to 0 at `steps`."""
+    if config.lr_schedule == "constant":
+        return config.lr
+    return config.lr * 0.5 * (1.0 + math.cos(math.pi * min(step, config.steps) / config.steps))
 
 
 def _loss(model: BakuPolicy, batch: dict[str, torch.Tensor], kind: str) -> torch.Tensor:

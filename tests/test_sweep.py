@@ -155,6 +155,9 @@ class Interrupted:  # an evolve run stopped by Ctrl-C (SIGTERM reaches it as Sys
         return run
 
 flows.evolve.evolve = Interrupted()
+# --suite: a suite the sweep does not hold selects nothing, and nothing is run
+assert [r["status"] for r in sweep(sys.argv[1], root=sys.argv[2], suites=["libero_spatial"])["runs"]] == [
+    "not run (suite not selected)"] * 2
 try:
     sweep(sys.argv[1], root=sys.argv[2])
 except KeyboardInterrupt:
@@ -171,3 +174,16 @@ def test_interrupted_sweep_records_the_run_as_stopped(tmp_path):
     assert done.returncode == 130, done.stdout + done.stderr
     record = json.loads((tmp_path / "art" / "sweeps" / "mini" / "sweep.json").read_text())
     assert [r["status"].split(" ")[0] for r in record["runs"]] == ["stopped", "pending"], record["runs"]
+
+
+def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
+    from typer.testing import CliRunner
+
+    from flows.cli import app
+
+    _write(tmp_path / "tiny.yaml", TINY_RUN)
+    sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
+    res = CliRunner().invoke(app, ["sweep", "--config", str(sweep), "--suite", "libero_goal"])
+    assert res.exit_code == 2 and "--suite libero_goal: not in" in res.output and "its values: libero_object" in res.output
+    res = CliRunner().invoke(app, ["sweep", "--config", str(sweep), "--seed", "0", "--seed", "3"])
+    assert res.exit_code == 2 and "--seed 3: not in" in res.output and "its values: 0)" in res.output, res.output

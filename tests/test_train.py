@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import shutil
 
 import numpy as np
 import pytest
@@ -11,10 +12,12 @@ from typer.testing import CliRunner
 
 from seil_core.policy import PolicyError, load_policy, read_checkpoint
 from seil_core.store import TrajectoryStore
-from seil_core.train import train
+from seil_core.policy_config import PolicyConfig
+from seil_core.train import lr_at, train
 
 TINY = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, image_channels=8,
             image_size=32, batch_size=8, lang_encoder="learned", checkpoint_every=10, log_every=5)
+CONSTANT = {**TINY, "lr_schedule": "constant"}  # the cpu preset's schedule is cosine
 
 
 @pytest.fixture(scope="module")
@@ -41,25 +44,53 @@ def _assert_same_tensors(a, b, where=""):
         assert a == b, where
 
 
-def test_resume_is_exact(state_pool, tmp_path):
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
+def test_resume_is_exact(state_pool, tmp_path, schedule):
     """40 steps straight == 20 steps, then a resumed run to 40 (model, EMA, optimizer, RNG)."""
-    straight = train(state_pool, tmp_path / "a", steps=40, overrides=TINY, progress=False)
+    cfg = {**TINY, "lr_schedule": schedule}
+    straight = train(state_pool, tmp_path / "a", steps=40, overrides=cfg, progress=False)
     assert straight.name == "checkpoint-40.pt"
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
         "checkpoint-10.pt", "checkpoint-20.pt", "checkpoint-30.pt", "checkpoint-40.pt", "checkpoint-latest.pt"]
-    half = train(state_pool, tmp_path / "b", steps=20, overrides=TINY, progress=False)
+    if schedule == "constant":  # a 20-step run, extended to 40 later
+        half = train(state_pool, tmp_path / "b", steps=20, overrides=cfg, progress=False)
+    else:  # the schedule is fixed by `steps`: a 40-step run that stopped after its step-20 checkpoint
+        shutil.copytree(tmp_path / "a", tmp_path / "b")
+        for n in (30, 40):
+            (tmp_path / "b" / f"checkpoint-{n}.pt").unlink()
+        half = tmp_path / "b" / "checkpoint-20.pt"
+        shutil.copy(half, tmp_path / "b" / "checkpoint-latest.pt")
     assert half.name == "checkpoint-20.pt"
-    resumed = train(state_pool, tmp_path / "b", steps=40, overrides=TINY, progress=False)
+    resumed = train(state_pool, tmp_path / "b", steps=40, overrides=cfg, progress=False)
     a, b = read_checkpoint(straight), read_checkpoint(resumed)
     assert a["step"] == b["step"] == 40
     for key in ("model", "ema", "optimizer", "rng", "losses", "normalizer", "tasks"):
         _assert_same_tensors(a[key], b[key], key)
     # EMA moved away from the base weights, and a finished run returns at once
     assert not torch.equal(a["ema"]["model"]["head.0.weight"], a["model"]["head.0.weight"])
-    assert train(state_pool, tmp_path / "b", steps=40, overrides=TINY, progress=False) == resumed
+    assert train(state_pool, tmp_path / "b", steps=40, overrides=cfg, progress=False) == resumed
     # starting over (same pool, same config) reproduces the straight run too
-    again = train(state_pool, tmp_path / "b", steps=40, overrides=TINY, progress=False, resume=False)
+    again = train(state_pool, tmp_path / "b", steps=40, overrides=cfg, progress=False, resume=False)
     _assert_same_tensors(read_checkpoint(again)["model"], a["model"], "model")
+
+
+def test_lr_schedule(state_pool, tmp_path):
+    """cosine: lr at step 0, half of it midway, ~0 at the end, and that is what the optimizer used;
+    a cosine run cannot be extended (its lr at every step depends on `steps`), a constant one can."""
+    cosine = PolicyConfig.preset("cpu", steps=100)
+    assert cosine.lr_schedule == "cosine" and PolicyConfig.preset("paper").lr_schedule == "constant"
+    lrs = [lr_at(cosine, s) for s in range(100)]
+    assert lrs[0] == cosine.lr and lrs[50] == pytest.approx(cosine.lr / 2) and 0 < lrs[-1] < 1e-3 * cosine.lr
+    assert all(a > b for a, b in zip(lrs, lrs[1:]))
+    constant = PolicyConfig.preset("cpu", steps=100, lr_schedule="constant")
+    assert {lr_at(constant, s) for s in (0, 50, 99)} == {constant.lr}
+    ckpt = read_checkpoint(train(state_pool, tmp_path / "cos", steps=20, overrides=TINY, progress=False))
+    assert ckpt["optimizer"]["param_groups"][0]["lr"] == pytest.approx(lr_at(PolicyConfig(**ckpt["config"]), 19))
+    with pytest.raises(PolicyError, match="steps: checkpoint 20, this run 30\) \(a cosine lr schedule is fixed"):
+        train(state_pool, tmp_path / "cos", steps=30, overrides=TINY, progress=False)
+    train(state_pool, tmp_path / "const", steps=20, overrides=CONSTANT, progress=False)
+    assert read_checkpoint(train(state_pool, tmp_path / "const", steps=30, overrides=CONSTANT,
+                                 progress=False))["step"] == 30
 
 
 def test_checkpoint_contents_and_policy(state_pool, tmp_path):
@@ -115,24 +146,24 @@ def test_bad_pools(tmp_path, state_pool):
 
 def test_out_dir_of_another_run_is_not_overwritten(tmp_path, state_pool):
     out = tmp_path / "run"
-    train(state_pool, out, steps=10, overrides=TINY, progress=False)
+    train(state_pool, out, steps=10, overrides=CONSTANT, progress=False)
     before = {p.name: _digest(p) for p in out.iterdir()}
     other_pool = make_pool(tmp_path / "other.zarr", tasks=3)
     for resume in (True, False):
         with pytest.raises(PolicyError, match="holds a checkpoint of another config \\(n_layer: checkpoint 1, this run 2"):
-            train(state_pool, out, steps=20, overrides={**TINY, "n_layer": 2}, progress=False, resume=resume)
+            train(state_pool, out, steps=20, overrides={**CONSTANT, "n_layer": 2}, progress=False, resume=resume)
         with pytest.raises(PolicyError, match="holds a checkpoint of another config \\(obs_mode"):
-            train(state_pool, out, steps=20, overrides={**TINY, "obs_mode": "rgb"}, progress=False, resume=resume)
+            train(state_pool, out, steps=20, overrides={**CONSTANT, "obs_mode": "rgb"}, progress=False, resume=resume)
         with pytest.raises(PolicyError, match="holds a checkpoint of another pool \\(episodes: checkpoint 4, this run 6"):
-            train(other_pool, out, steps=20, overrides=TINY, progress=False, resume=resume)
+            train(other_pool, out, steps=20, overrides=CONSTANT, progress=False, resume=resume)
     with pytest.raises(PolicyError, match="already trained 10 steps, more than the 5"):
-        train(state_pool, out, steps=5, overrides=TINY, progress=False)
+        train(state_pool, out, steps=5, overrides=CONSTANT, progress=False)
     with pytest.raises(PolicyError, match="trained with seed 0, this run asks for 1"):
-        train(state_pool, out, steps=20, overrides=TINY, progress=False, seed=1)
+        train(state_pool, out, steps=20, overrides=CONSTANT, progress=False, seed=1)
     assert {p.name: _digest(p) for p in out.iterdir()} == before
     (out / "checkpoint-latest.pt").write_text("garbage")
     with pytest.raises(PolicyError, match="checkpoint-latest.pt: not a readable torch checkpoint"):
-        train(state_pool, out, steps=20, overrides=TINY, progress=False)
+        train(state_pool, out, steps=20, overrides=CONSTANT, progress=False)
 
 
 def test_load_rejects_weights_of_another_architecture(tmp_path, state_pool):
@@ -183,7 +214,7 @@ def test_language_encoder_resolution(tmp_path, state_pool, monkeypatch):
 
     monkeypatch.setattr(train_module, "minilm_available", lambda: True)
     monkeypatch.setattr(train_module, "embed_instructions", fake_embed)
-    auto = {**TINY, "lang_encoder": "auto"}
+    auto = {**CONSTANT, "lang_encoder": "auto"}  # resumed to more steps below
     ckpt = read_checkpoint(train(state_pool, tmp_path / "minilm", steps=2, overrides=auto, progress=False))
     assert ckpt["config"]["lang_encoder"] == "minilm" and len(seen) == 1
     assert torch.equal(ckpt["tasks"]["embeddings"][:, 0], torch.tensor([len(s) for s in seen[0]], dtype=torch.float32))
