@@ -60,7 +60,7 @@ def main() -> None:
                          workers=args.workers, seed=cfg["seed"], horizon=cfg["horizon"])
             results[f"{name} {model}"] = {"success_rate": r["mean_success_rate"],
                                           "per_task": [t["success_rate"] for t in r["tasks"]], "checkpoint": str(ckpt)}
-            print(f"{name:>8} lr, {model}: SR {100 * r['mean_success_rate']:.1f}% over {sum(t["episodes"] for t in r["tasks"])} episodes "
+            print(f"{name:>8} lr, {model}: SR {100 * r['mean_success_rate']:.1f}% over {sum(t['episodes'] for t in r['tasks'])} episodes "
                   f"({time.time() - t0:.0f} s)", flush=True)
             out.mkdir(parents=True, exist_ok=True)
             (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
