@@ -68,8 +68,15 @@ def test_sigkill_at_random_moments_loses_no_completed_episode(tmp_path):
     for trial in range(KILLS):
         with open(tmp_path / "child.err", "ab") as err:
             p = subprocess.Popen([sys.executable, __file__, str(path), str(log)], stdout=subprocess.PIPE, stderr=err)
+        before = len(log.read_text().split())
         try:
             assert p.stdout.readline() == b"ready\n", (tmp_path / "child.err").read_text()
+            # at least one append completes in every trial, however loaded the machine is; then a
+            # random moment (mid-append or between appends)
+            deadline = time.monotonic() + 120
+            while len(log.read_text().split()) == before:
+                assert time.monotonic() < deadline and p.poll() is None, (tmp_path / "child.err").read_text()
+                time.sleep(0.005)
             time.sleep(rng.uniform(0.02, 0.4))
         finally:
             p.kill()
@@ -92,7 +99,7 @@ def test_sigkill_at_random_moments_loses_no_completed_episode(tmp_path):
     assert TrajectoryStore.open(path).verify()
     assert not list(path.rglob("*.partial"))
     print(f"{KILLS} kills, {torn_kills} mid-append, {n + 1} episodes, {time.monotonic() - t0:.1f} s")
-    assert n > KILLS and torn_kills >= KILLS // 4, (n, torn_kills)
+    assert n >= KILLS and torn_kills >= KILLS // 4, (n, torn_kills)
 
 
 if __name__ == "__main__":
