@@ -64,8 +64,13 @@ def test_resume_is_exact(state_pool, tmp_path, schedule):
     resumed = train(state_pool, tmp_path / "b", steps=40, overrides=cfg, progress=False)
     a, b = read_checkpoint(straight), read_checkpoint(resumed)
     assert a["step"] == b["step"] == 40
-    for key in ("model", "ema", "optimizer", "rng", "losses", "normalizer", "tasks"):
+    for key in ("model", "ema", "optimizer", "losses", "normalizer", "tasks"):
         _assert_same_tensors(a[key], b[key], key)
+    # The RNGs training draws from. Python's global `random` is saved too, but training never draws
+    # from it and other code of this test process may (seen once in CI: the straight run's state had
+    # advanced, the resumed run's was freshly seeded, with model, EMA and optimizer equal).
+    for key in ("torch", "sampler", "numpy"):
+        _assert_same_tensors(a["rng"][key], b["rng"][key], f"rng.{key}")
     # EMA moved away from the base weights, and a finished run returns at once
     assert not torch.equal(a["ema"]["model"]["head.0.weight"], a["model"]["head.0.weight"])
     assert train(state_pool, tmp_path / "b", steps=40, overrides=cfg, progress=False) == resumed
