@@ -198,7 +198,9 @@ class WorkerPool:
             while queue or any(w.job is not None for w in self._workers):
                 self._dispatch(queue)
                 busy = [w for w in self._workers if w.job is not None]
-                timeout = max(0.0, min(w.deadline for w in busy) - time.monotonic())
+                # Wake at least every second: an exception raised into this thread (a stopping
+                # process's interrupt, flows.stages.interrupt_stages) lands only between waits.
+                timeout = max(0.0, min(min(w.deadline for w in busy) - time.monotonic(), 1.0))
                 ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy],
                                  timeout=timeout))
                 for w in busy:

@@ -40,7 +40,9 @@ def prefect_env(root: str | Path = "artifacts") -> None:
 def exit_on_sigterm() -> None:
     """Turn SIGTERM (`kill`, a scheduler's stop) into a normal exit, as Ctrl-C already is: the flow
     unwinds, Prefect marks the run crashed and stops its temporary server, instead of the process
-    vanishing and leaving that server (a uvicorn child) running. Finished stages stay done either way."""
+    vanishing and leaving that server (a uvicorn child) running. Finished stages stay done either way.
+    (Inside a flow Prefect's own SIGTERM handler takes over and raises its TerminationSignal; the
+    flows then interrupt the stages running in their threads: flows.stages.interrupt_stages_on_exit.)"""
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
 
 
@@ -95,7 +97,7 @@ def sweep_cmd(
     runs share (the same config, inputs and code) are computed once and copied."""
     from seil_core.config import ConfigError
 
-    from flows.sweep import finished, load_sweep
+    from flows.sweep import finished, load_sweep, not_selected
 
     try:
         _, runs = load_sweep(config)
@@ -103,7 +105,7 @@ def sweep_cmd(
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
         raise typer.Exit(2)
     for what, asked, valid in (("--seed", seeds, sorted({r.seed for r in runs})),
-                               ("--suite", suites, sorted({r.suite for r in runs}, key=[r.suite for r in runs].index))):
+                               ("--suite", suites, list(dict.fromkeys(r.suite for r in runs)))):
         bad = [a for a in asked or [] if a not in valid]
         if bad:
             typer.secho(f"error: {what} {', '.join(map(str, bad))}: not in {config} (its values: "
@@ -115,8 +117,11 @@ def sweep_cmd(
         artifacts = ArtifactRoot(root)
         for r in runs:
             done = finished(Path(artifacts.run_dir(r.run)), r.config)
-            typer.echo(f"{'finished' if done else 'to run  ' if done is False else 'to rerun'}  {r.run}"
-                       + ("  (finished by other stage code; only changed stages recompute)" if done is None else ""))
+            skipped = not_selected(r, seeds, suites)
+            state = ("finished" if done else f"not run ({' and '.join(skipped)} not selected)" if skipped
+                     else "to run" if done is False else "to rerun")
+            typer.echo(f"{state:<8}  {r.run}"
+                       + ("  (finished by other stage code; only changed stages recompute)" if done is None and not skipped else ""))
         return
     prefect_env(root)
     exit_on_sigterm()

@@ -23,7 +23,7 @@ from prefect import flow, get_run_logger
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from flows.caching import Artifact
-from flows.stages import run_stage, say, stages_code
+from flows.stages import interrupt_stages_on_exit, run_stage, say, stages_code
 from seil_core.artifacts import ArtifactRoot
 from seil_core.config import RunConfig
 
@@ -127,6 +127,12 @@ def _result(future) -> tuple[Artifact, bool]:
 def round_flow(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artifact | None,
                history: list[float], index: Optional[str] = None) -> dict[str, Any]:
     """One round: train, evaluate, and (unless the run stops here) record, select and merge."""
+    with interrupt_stages_on_exit():  # a stop must not wait for the stages running in the threads
+        return _round(cfg, run_dir, k, pool, selector, history, index)
+
+
+def _round(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artifact | None,
+           history: list[float], index: Optional[str]) -> dict[str, Any]:
     logger = get_run_logger()
     rd = Path(run_dir) / f"round-{k:03d}"
     stages: dict[str, dict] = {}
@@ -187,10 +193,15 @@ def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts", dask_
     run_dir = Path(artifacts.run_dir(name))
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(yaml.safe_dump(config.model_dump(), sort_keys=False))
-    stages: dict[str, dict] = {}
-
     # Outputs are shared across runs of this root through its stage index (flows/caching.py).
     index = artifacts.path("stage-index") if artifacts.is_local else None
+    with interrupt_stages_on_exit():  # a stop must not wait for the stages running in the threads
+        return _evolve(config, name, t0, run_dir, index, dask_address, dask_local)
+
+
+def _evolve(config: RunConfig, name: str, t0: float, run_dir: Path, index: Optional[str],
+            dask_address: Optional[str], dask_local: int) -> dict[str, Any]:
+    stages: dict[str, dict] = {}
     demos, cached = _result(run_stage("expert-demos", config, run_dir / "demos.zarr", label="expert-demos",
                                       index=index))
     stages["expert-demos"] = _stage_record(demos, cached)

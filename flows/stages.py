@@ -7,9 +7,12 @@ Prefect task (refreshing Prefect's cache when that artifact is not exactly what 
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import json
 import shutil
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -190,7 +193,11 @@ def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict
         say(f"{label or stage_name}: copied from {src.path} (same stage key)")
     else:
         say(f"{label or stage_name}: started")
-        info = stage.body(cfg, out, **params, **inputs)
+        _RUNNING[threading.get_ident()] = label or stage_name
+        try:
+            info = stage.body(cfg, out, **params, **inputs)
+        finally:
+            _RUNNING.pop(threading.get_ident(), None)
         artifact = make_artifact(stage.kind, out, started, time.perf_counter() - t0, **info)
         say(f"{label or stage_name}: done in {artifact.seconds:.0f} s" + (f" {info}" if info else ""))
     write_manifest(artifact, key)
@@ -198,6 +205,42 @@ def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict
         record_output(index, key, out)
     _pending(Path(out)).unlink(missing_ok=True)
     return artifact
+
+
+_RUNNING: dict[int, str] = {}  # thread id -> label of every stage body running in this process
+
+
+class StageInterrupted(BaseException):
+    """Raised inside a stage body's thread by `interrupt_stages` (the process is stopping). A
+    BaseException, as KeyboardInterrupt: Prefect records the stage as crashed, never retries it."""
+
+
+def interrupt_stages() -> list[str]:
+    """Stop every stage body running in another thread of this process: each gets StageInterrupted
+    at its next Python bytecode (a training step, a worker pool's poll), unwinds like a crash
+    (its partial output stays for the next run to resume or clear) and frees its thread. Without
+    this, Ctrl-C or SIGTERM stops the flow's thread only, and the process waits for the stages
+    running beside it to finish (minutes for a training or an evaluation). Returns their labels."""
+    me = threading.get_ident()
+    stopped = []
+    for tid, label in list(_RUNNING.items()):
+        if tid != me and ctypes.pythonapi.PyThreadState_SetAsyncExc(
+                ctypes.c_ulong(tid), ctypes.py_object(StageInterrupted)) == 1:
+            stopped.append(label)
+    return stopped
+
+
+@contextlib.contextmanager
+def interrupt_stages_on_exit():
+    """Around a flow body that waits for stages in other threads: when Ctrl-C or a stop signal
+    (Prefect turns SIGTERM into its TerminationSignal, a BaseException) unwinds it, interrupt those
+    stages before the task runner waits for its threads to end."""
+    try:
+        yield
+    except BaseException as e:
+        if not isinstance(e, Exception):
+            interrupt_stages()
+        raise
 
 
 def say(message: str) -> None:

@@ -113,6 +113,13 @@ def sweep_name(path: str | Path) -> str:
     return Path(path).stem
 
 
+def not_selected(r: SweepRun, seeds: Optional[list[int]], suites: Optional[list[str]]) -> list[str]:
+    """Which of the run's coordinates ("seed", "suite") the `--seed` / `--suite` choice leaves out
+    (None: all of the sweep's); empty when the run is selected."""
+    return [what for what, keep in (("seed", seeds is None or r.seed in seeds),
+                                    ("suite", suites is None or r.suite in suites)) if not keep]
+
+
 def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
     """True when the run folder holds a summary of a finished run with exactly this config, made by
     the stages' current code; None when it was made by other code (re-running it recomputes only
@@ -152,8 +159,7 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
             say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
             write_json(folder / "sweep.json", record)
             continue
-        skipped = [what for what, keep in (("seed", seeds is None or r.seed in seeds),
-                                           ("suite", suites is None or r.suite in suites)) if not keep]
+        skipped = not_selected(r, seeds, suites)
         if skipped:
             entry["status"] = (f"not run ({' and '.join(skipped)} not selected)"
                                + (" (finished by other code)" if done is None else ""))

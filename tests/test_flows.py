@@ -126,3 +126,61 @@ def test_sigterm_stops_the_run_and_its_prefect_server(tmp_path):
     out, _ = _evolve(tmp_path, env).communicate(timeout=900)
     assert "round 1: SR base" in out, out
     assert _cached(tmp_path / "art" / "runs" / "tiny")["r0:train-policy"]
+
+
+STUCK_EVALUATIONS = """\
+import sys, time
+sys.path.insert(0, sys.argv[3])
+from flows.cli import exit_on_sigterm, prefect_env
+
+prefect_env(sys.argv[2])
+exit_on_sigterm()
+import dataclasses
+import flows.stages as stages
+from envs.workers import Job, WorkerPool
+from stuck import sleeper
+
+def stuck(cfg, out, policy, model, round):  # base: a worker job that never ends; EMA: a Python loop
+    if model == "base":
+        with WorkerPool(1, sleeper) as pool:
+            pool.run([Job(suite=None)])
+    while True:
+        time.sleep(0.05)
+
+stages.STAGES["evaluate"] = dataclasses.replace(stages.STAGES["evaluate"], body=stuck)
+from flows.evolve import evolve
+from seil_core.config import RunConfig
+evolve(RunConfig.from_yaml(sys.argv[1]), name="tiny", root=sys.argv[2])
+"""
+
+
+def test_sigterm_interrupts_the_stages_running_side_by_side(tmp_path):
+    """SIGTERM while the base and EMA evaluations run in the round's two threads (one waiting on a
+    worker process, one in Python): both are interrupted, the command exits with 143 in seconds and
+    leaves no worker behind. Before, the process waited for both stages to finish."""
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    (tmp_path / "stuck.py").write_text("import time\n\ndef sleeper(env, job):\n    time.sleep(3600)\n")
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    proc = subprocess.Popen([sys.executable, "-c", STUCK_EVALUATIONS, str(tmp_path / "tiny.yaml"),
+                             str(tmp_path / "art"), str(tmp_path)], env=env, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    seen, lines = set(), []
+    try:
+        for line in proc.stdout:  # the evolve's progress lines, until both evaluations have started
+            lines.append(line)
+            seen |= {m for m in ("evaluate-base r0: started", "evaluate-ema r0: started") if m in line}
+            if len(seen) == 2:
+                break
+        assert len(seen) == 2, "".join(lines)
+        time.sleep(3)  # the base evaluation's worker is up and running its job
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(60)
+        deadline = time.monotonic() + 30
+        while _group_alive(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        left = _group_alive(proc.pid)
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert rc == 143, "".join(lines) + proc.stdout.read()
+    assert not left, "a worker or server of the stopped run was still running 30 s after it exited"

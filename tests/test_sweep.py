@@ -187,3 +187,10 @@ def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
     assert res.exit_code == 2 and "--suite libero_goal: not in" in res.output and "its values: libero_object" in res.output
     res = CliRunner().invoke(app, ["sweep", "--config", str(sweep), "--seed", "0", "--seed", "3"])
     assert res.exit_code == 2 and "--seed 3: not in" in res.output and "its values: 0)" in res.output, res.output
+    # --dry-run lists what the same --seed / --suite choice would run
+    two = _write(tmp_path / "two.yaml", TINY_SWEEP.replace("run: {k: 1}", "run: {k: 1}\nseeds: [0, 1]"))
+    res = CliRunner().invoke(app, ["sweep", "--config", str(two), "--root", str(tmp_path / "art"), "--dry-run", "--seed", "1"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert [line.split("  ")[0] for line in lines] == ["not run (seed not selected)"] * 2 + ["to run"] * 2, lines
+    assert all(line.endswith("seed1") for line in lines[2:]) and all(line.endswith("seed0") for line in lines[:2]), lines
