@@ -4,7 +4,7 @@
 report.md, sr.png and Prefect artifacts. `report` (`seil report FOLDER`) reads finished runs back,
 one run folder or a whole sweep (sweep.json), and writes the paper's views of them: Table I
 (baseline = round 0 against SEIL = the last round, per suite and shot), the ablation table (the
-sweep's rows round by round), a per-round table, time per stage, the same numbers as CSV, and SR
+sweep's rows round by round), the paper's orderings checked against them, a per-round table, time per stage, the same numbers as CSV, and SR
 per round plots like the paper's Figure 3. It reads nothing but the JSON files and orders
 everything by name, suite, shots, row and seed, so re-running it on committed results reproduces
 the same markdown and CSVs.
@@ -27,6 +27,19 @@ VIEW_TITLES = {"official": "Official initial states",
 MODEL_TITLES = {"base": "base model", "ema": "EMA model"}
 LAST = "last"  # a run's final round, whichever number it has (runs can stop early on saturation)
 METHODS = {"baseline": 0, "SEIL": LAST}  # Table I: round 0 is the few-shot baseline
+# The paper's orderings among ablation rows (seil-method.md: the 8-shot Long ablation and the
+# selection schemes), by the row names of configs/sweeps/: (claim, better row, worse row), each
+# compared on the last round. Table I's own claim, SEIL > baseline, compares a run's last round
+# with its round 0.
+ORDERINGS = (
+    ("evolve only > baseline", "evolve", "baseline"),
+    ("+ M_aug + E_aug > + M_aug only", "evolve-maug-eaug", "evolve-maug"),
+    ("+ M_aug + E_aug > + E_aug only", "evolve-maug-eaug", "evolve-eaug"),
+    ("+ selector > no selector", "seil", "evolve-maug-eaug"),
+    ("ascending > descending", "ascending", "descending"),
+    ("descending > uniform", "descending", "uniform"),
+    ("ascending > uniform", "ascending", "uniform"),
+)
 
 
 def stage_rows(summary: dict) -> list[dict]:
@@ -359,6 +372,47 @@ def stage_stats(sweep: Sweep) -> list[dict]:
                                                  stage_order[c["stage"]]))
 
 
+def settings(sweep: Sweep) -> dict[tuple[str, int], dict[str, list[Run]]]:
+    """The runs of each (suite, shots), by row in the sweep's order."""
+    out: dict[tuple[str, int], dict[str, list[Run]]] = {}
+    for (suite, shots, row), runs in groups(sweep).items():
+        out.setdefault((suite, shots), {})[row] = runs
+    return out
+
+
+def _by_seed(runs: list[Run], round_: int | str) -> dict[int, float]:
+    return {r.seed: v for r in runs if r.summary is not None
+            and (v := run_sr(r.summary, "official", "base", round_)) is not None}
+
+
+def orderings(sweep: Sweep) -> list[dict]:
+    """The paper's orderings this sweep can check, per suite and shots: official initial states,
+    base model, over the seeds both sides finished (paired). `verdict`: agrees (higher mean), tie,
+    disagrees; `higher` / `equal` / `lower`: seeds where the claimed-better side was."""
+    out = []
+    for (suite, shots), rows in settings(sweep).items():
+        claims = []
+        t1 = table1_row(sweep)
+        if t1 in rows:
+            claims.append(("SEIL > baseline" + (f" (row `{t1}`)" if len(rows) > 1 else ""),
+                           _by_seed(rows[t1], LAST), _by_seed(rows[t1], 0)))
+        claims += [(claim, _by_seed(rows[better], LAST), _by_seed(rows[worse], LAST))
+                   for claim, better, worse in ORDERINGS if better in rows and worse in rows]
+        for claim, better, worse in claims:
+            seeds = sorted(better.keys() & worse.keys())
+            if not seeds:
+                continue
+            b = Stat(tuple(better[s] for s in seeds))
+            w = Stat(tuple(worse[s] for s in seeds))
+            diffs = [round(better[s] - worse[s], 6) for s in seeds]
+            gap = round(b.mean - w.mean, 6)
+            out.append({"claim": claim, "suite": suite, "shots": shots, "seeds": seeds, "better": b, "worse": w,
+                        "higher": sum(d > 0 for d in diffs), "equal": sum(d == 0 for d in diffs),
+                        "lower": sum(d < 0 for d in diffs),
+                        "verdict": "agrees" if gap > 0 else "tie" if gap == 0 else "disagrees"})
+    return out
+
+
 # ---- writing the report ----
 
 def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -391,10 +445,7 @@ def table1_markdown(sweep: Sweep, cells: dict) -> list[str]:
 def ablation_markdown(sweep: Sweep) -> list[str]:
     """One table per (suite, shots) with more than one row: the rows in the sweep's order, round by round."""
     lines = []
-    settings: dict[tuple[str, int], dict[str, list[Run]]] = {}
-    for (suite, shots, row), runs in groups(sweep).items():
-        settings.setdefault((suite, shots), {})[row] = runs
-    for (suite, shots), rows in settings.items():
+    for (suite, shots), rows in settings(sweep).items():
         if len(rows) < 2:
             continue
         cells = by_round([r for runs in rows.values() for r in runs])  # for the round columns and views
@@ -405,6 +456,23 @@ def ablation_markdown(sweep: Sweep) -> list[str]:
                                [[row, *(stat(runs, view, "base", k).cell() for k in rounds)]
                                 for row, runs in rows.items()])
     return ["## Ablation: success rate (%) per round, rows in the sweep's order", "", *lines] if lines else []
+
+
+def orderings_markdown(sweep: Sweep) -> list[str]:
+    found = orderings(sweep)
+    if not found:
+        return []
+    counts = {v: sum(o["verdict"] == v for o in found) for v in ("agrees", "tie", "disagrees")}
+    lines = ["## Against the paper's orderings", "",
+             "Official initial states, base model, last round (SEIL > baseline: against round 0), over "
+             "the seeds both sides finished. Seeds: where the claimed-better side was higher / equal / "
+             f"lower. {len(found)} checked: {counts['agrees']} agree, {counts['tie']} tie, "
+             f"{counts['disagrees']} disagree.", ""]
+    return lines + _md_table(
+        ["claim", "suite", "shots", "claimed better (%)", "claimed worse (%)", "seeds higher / equal / lower",
+         "verdict"],
+        [[o["claim"], o["suite"], str(o["shots"]), o["better"].cell(), o["worse"].cell(),
+          f"{o['higher']} / {o['equal']} / {o['lower']}", o["verdict"]] for o in found])
 
 
 def per_round_markdown(sweep: Sweep) -> list[str]:
@@ -465,7 +533,8 @@ def report_markdown(sweep: Sweep) -> str:
              "Cells: mean ± std (n seeds) in percent; std is the sample standard deviation (n - 1 in the "
              "denominator), left out for n = 1; `-`: no finished run. The CSV files hold the same numbers "
              "in percent to 2 decimals.", ""]
-    lines += table1_markdown(sweep, cells) + ablation_markdown(sweep) + per_round_markdown(sweep)
+    lines += table1_markdown(sweep, cells) + ablation_markdown(sweep) + orderings_markdown(sweep)
+    lines += per_round_markdown(sweep)
     lines += stages_markdown(sweep) + missing_markdown(sweep)
     return "\n".join(lines)
 
@@ -479,7 +548,8 @@ def _write_csv(path: Path, header: list[str], rows: Iterable[list]) -> None:
 
 def write_csvs(sweep: Sweep, out: Path) -> None:
     """table1.csv and ablation.csv (every (suite, shots, row), not only multi-row settings) hold the
-    cells; rounds.csv every run's success rates; stages.csv every stage of every run."""
+    cells; orderings.csv the paper's orderings checked; rounds.csv every run's success rates;
+    stages.csv every stage of every run."""
     _write_csv(out / "table1.csv", ["suite", "method", "shots", "view", "model", "mean", "std", "n", "values"],
                [[*key, *s.csv()] for key, s in table1(sweep).items()])
     _write_csv(out / "ablation.csv", ["suite", "shots", "row", "round", "view", "model", "mean", "std", "n"],
@@ -489,6 +559,10 @@ def write_csvs(sweep: Sweep, out: Path) -> None:
                [[r.name, r.suite, r.shots, r.row, r.seed, rec["round"], view, model, _pct(rec[VIEWS[view]][model])]
                 for r in sweep.finished for rec in r.summary["rounds"] for view in VIEWS if rec.get(VIEWS[view])
                 for model in MODELS])
+    _write_csv(out / "orderings.csv", ["claim", "suite", "shots", "seeds", "better_mean", "worse_mean",
+                                       "higher", "equal", "lower", "verdict"],
+               [[o["claim"], o["suite"], o["shots"], " ".join(map(str, o["seeds"])), _pct(o["better"].mean),
+                 _pct(o["worse"].mean), o["higher"], o["equal"], o["lower"], o["verdict"]] for o in orderings(sweep)])
     _write_csv(out / "stages.csv", ["run", "round", "stage", "seconds", "cached", "reused"],
                [[r.name, s["round"], s["stage"], f"{s['seconds']:.2f}", s["cached"], s.get("reused_from") or ""]
                 for r in sweep.finished for s in stage_rows(r.summary)])

@@ -246,3 +246,43 @@ def test_cli_bad_folder(tmp_path: Path, make: str):
     assert expected in result.stderr
     if make in ("absent", "empty"):
         assert "expected a sweep folder (ROOT/sweeps/NAME with sweep.json) or a finished run folder" in result.stderr
+
+
+def test_orderings_of_table1_and_ablation_rows(sweep_dir: Path, tmp_path: Path):
+    """The paper's orderings the sweep can check, paired by seed: Table I's SEIL > baseline per
+    shots, and ablation rows by name (a row the sweep lacks checks nothing)."""
+    md = report(sweep_dir, tmp_path / "out")
+    found = section(md, "## Against the paper's orderings")
+    assert "2 checked: 2 agree, 0 tie, 0 disagree." in found
+    # 1 shot: seil 0.4 -> 0.8, 0.6 -> 0.9; 2 shots: seed 0 only (seed 1 failed)
+    assert table_row(found, "SEIL > baseline (row `seil`)", "libero_object") == [
+        "SEIL > baseline (row `seil`)", "libero_object", "1", "85.0 ± 7.1 (2)", "50.0 ± 14.1 (2)", "2 / 0 / 0", "agrees"]
+    assert table_row(found, "SEIL > baseline", "libero_object")[2:] == ["2", "75.0 (1)", "50.0 (1)", "1 / 0 / 0", "agrees"]
+    assert rows_of(tmp_path / "out" / "orderings.csv")[0] == {
+        "claim": "SEIL > baseline (row `seil`)", "suite": "libero_object", "shots": "1", "seeds": "0 1",
+        "better_mean": "85.00", "worse_mean": "50.00", "higher": "2", "equal": "0", "lower": "0", "verdict": "agrees"}
+
+    # The schemes (round 0: 0.4 everywhere): ascending 0.5 / 0.7, descending 0.7 / 0.6, uniform
+    # seed 1 only, 0.4: Table I's row (the first, uniform) ties, ascending loses to descending on
+    # the mean though it wins seed 1, both beat uniform.
+    entries = []
+    for row, values in {"uniform": {1: 0.4}, "descending": {0: 0.7, 1: 0.6}, "ascending": {0: 0.5, 1: 0.7}}.items():
+        for seed, sr in values.items():
+            name = run_name(row, 1, seed)
+            run_dir = tmp_path / "schemes" / "runs" / name
+            run_dir.mkdir(parents=True)
+            rounds = [(0.4, 0.4, None, None), (sr, sr, None, None)]
+            (run_dir / "summary.json").write_text(json.dumps(summary(name, 1, seed, rounds, 0.1)))
+            entries.append({"run": name, "run_dir": str(run_dir), "suite": "libero_object", "shots": 1,
+                            "row": row, "seed": seed, "status": "finished"})
+    folder = tmp_path / "schemes" / "sweeps" / "schemes"
+    folder.mkdir(parents=True)
+    (folder / "sweep.json").write_text(json.dumps({"name": "schemes", "rows": ["uniform", "descending", "ascending"],
+                                                   "runs": entries}))
+    found = section(report(folder), "## Against the paper's orderings")
+    assert "4 checked: 2 agree, 1 tie, 1 disagree." in found
+    assert table_row(found, "SEIL > baseline (row `uniform`)")[3:] == ["40.0 (1)", "40.0 (1)", "0 / 1 / 0", "tie"]
+    assert table_row(found, "ascending > descending")[3:] == ["60.0 ± 14.1 (2)", "65.0 ± 7.1 (2)", "1 / 0 / 1", "disagrees"]
+    assert table_row(found, "descending > uniform")[3:] == ["60.0 (1)", "40.0 (1)", "1 / 0 / 0", "agrees"]
+    assert table_row(found, "ascending > uniform")[3:] == ["70.0 (1)", "40.0 (1)", "1 / 0 / 0", "agrees"]
+    assert "+ selector" not in found  # no such rows
