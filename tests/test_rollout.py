@@ -171,6 +171,26 @@ def test_trained_checkpoint_rolls_out_base_and_ema(pool, expert_store, tmp_path)
         record_rollouts(ckpt, SUITE, tasks=[3], out=tmp_path / "x.zarr")
 
 
+def test_rollouts_are_identical_whatever_the_worker_count(pool, expert_store, tmp_path):
+    """A checkpoint's rollouts (E_aug offsets, every action and state) are bit-identical from two
+    workers sharing the episodes in completion order and from one fresh worker: results do not
+    depend on scheduling, the worker count or what a worker ran before."""
+    from seil_core.train import train
+
+    tiny = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, batch_size=8,
+                lang_encoder="learned", checkpoint_every=10, log_every=5)
+    ckpt = str(train(expert_store.path, tmp_path / "policy", steps=3, overrides=tiny, progress=False))
+    kw = dict(episodes=3, horizon=12, eaug=EAug(magnitude=0.02), seed=7, first_frame_size=64)
+    two = record_rollouts(ckpt, SUITE, out=tmp_path / "two.zarr", pool=pool, **kw)
+    one = record_rollouts(ckpt, SUITE, out=tmp_path / "one.zarr", workers=1, **kw)
+    assert [m.eaug_offsets for m in two.metas()] == [m.eaug_offsets for m in one.metas()]
+    assert len({str(m.eaug_offsets) for m in one.metas()}) == 3  # each episode its own offsets
+    for key in one.keys:
+        a, b = two.read_key(key), one.read_key(key)
+        assert a.shape == b.shape and np.array_equal(a, b), key
+    assert np.abs(one.read_key("action")).max() > 0
+
+
 # ---------------------------------------------------------------------------- bad input
 
 def test_bad_checkpoints_and_arguments_are_refused_before_anything_runs(tmp_path):
