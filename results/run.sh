@@ -55,3 +55,6 @@ step cpu-table1 0 libero_spatial
 step cpu-components 0
 step cpu-table1 1 libero_spatial
 step cpu-table1 2 libero_spatial
+step cpu-goal 0
+step cpu-goal 1
+step cpu-goal 2
