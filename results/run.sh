@@ -41,18 +41,19 @@ step() {  # step SWEEP SEED [SUITE]
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
 
-# libero_object's Table I first, then the schemes (cheap: see below), then libero_spatial (a spatial
-# run takes ~2x an object run) interleaved with the components: one seed of everything before more
-# seeds. All of it was re-made after the cpu preset's cosine lr decay (the records made before it, at
+# libero_object's Table I first, then the schemes and the components (cheap: see below), then
+# libero_spatial (a spatial run takes ~2x an object run), then libero_goal: one seed of everything
+# before more seeds. All of it was re-made after the cpu preset's cosine lr decay (the records made before it, at
 # a constant lr and before the gripper snap, are in results/archive/). The schemes share
 # round 0's recorded rollouts with Table I's libero_object 1-shot seed 0, so each row costs one
-# selection, one training and one evaluation.
+# selection, one training and one evaluation; the component rows share round 0 and, where their
+# rollout settings match, the rollouts.
 step cpu-table1 0 libero_object
 step cpu-table1 1 libero_object
 step cpu-table1 2 libero_object
 step cpu-schemes 0
-step cpu-table1 0 libero_spatial
 step cpu-components 0
+step cpu-table1 0 libero_spatial
 step cpu-table1 1 libero_spatial
 step cpu-table1 2 libero_spatial
 step cpu-goal 0
