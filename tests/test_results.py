@@ -1,0 +1,34 @@
+"""The committed results are what `seil report` makes of the committed records: every report.md
+and CSV under results/ is re-made byte for byte, and every table line of the README's results
+section is a line of a committed report."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from flows.report import report
+
+REPO = Path(__file__).resolve().parents[1]
+SWEEPS = sorted(p.parent for p in (REPO / "results").rglob("sweep.json"))
+
+
+@pytest.mark.parametrize("folder", SWEEPS, ids=[str(p.relative_to(REPO)) for p in SWEEPS])
+def test_committed_report_is_remade_from_the_records(folder: Path, tmp_path: Path):
+    report(folder, tmp_path)
+    made = sorted(p.name for p in tmp_path.glob("*") if p.suffix in (".md", ".csv"))
+    assert made and made == sorted(p.name for p in folder.glob("*") if p.suffix in (".md", ".csv")), made
+    for name in made:
+        assert (tmp_path / name).read_text() == (folder / name).read_text(), (
+            f"{folder / name} is not what `seil report {folder.relative_to(REPO)}` makes of the committed records")
+
+
+def test_readme_results_tables_come_from_committed_reports():
+    readme = (REPO / "README.md").read_text()
+    section = readme[readme.index("## Results at CPU scale"):]
+    section = section[:section.index("\n## ", 1)]
+    rows = [line for line in section.splitlines() if line.startswith("|") and not line.startswith("|---")]
+    assert len(rows) > 10, "no result tables in the README's results section"
+    reported = {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
+    stray = [line for line in rows if line not in reported]
+    assert not stray, f"README table lines found in no committed report.md: {stray}"
