@@ -9,6 +9,10 @@ import numpy as np
 
 # Tests that start Prefect's temporary API do so on a loaded machine (see scripts/env.sh).
 os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "600")
+# As the CLI (flows/cli.py prefect_env): Prefect logs WARNING and up. Flows run in the test process
+# start Prefect's temporary server, whose INFO "Stopping temporary server" line comes at exit,
+# after pytest has closed the stream it captured ("--- Logging error ---" after the summary).
+os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
 from seil_core.store import Episode, EpisodeMeta
 
