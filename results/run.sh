@@ -2,8 +2,8 @@
 # The exact commands behind results/: the CPU-scale sweeps in priority order (each step one seed of
 # one sweep), then each sweep's records copied here (sweep.json, every run's summary.json, config
 # and evaluation JSONs) and its report written from those copies. Every sweep resumes: re-running
-# this script skips finished runs and finishes the rest. Stages that runs share (same config,
-# inputs and code) are computed once under artifacts/ and copied.
+# this script skips finished runs (committed or under artifacts/) and finishes the rest. Stages
+# that runs share (same config, inputs and code) are computed once under artifacts/ and copied.
 #
 #   seil report results/sweeps/SWEEP      re-makes a committed report from the committed records
 set -euo pipefail
@@ -22,12 +22,16 @@ out.mkdir(parents=True, exist_ok=True)
 for entry in sweep["runs"]:
     src, dst = Path(entry["run_dir"]), Path("results/runs") / entry["run"]
     entry["run_dir"] = str(dst)
-    shutil.rmtree(dst, ignore_errors=True)  # a copy made by other code must not outlive its run
     if not finished(src, configs[entry["run"]]):  # by this config and the current stage code
+        if finished(dst, configs[entry["run"]]):  # committed before (artifacts/ is a cache)
+            entry["status"] = "finished"
+            continue
+        shutil.rmtree(dst, ignore_errors=True)  # a copy made by other code must not outlive its run
         if entry["status"] == "finished":
             entry["status"] = "not finished by the current stage code"
         continue
     entry["status"] = "finished"
+    shutil.rmtree(dst, ignore_errors=True)
     for f in [src / "summary.json", src / "config.yaml", *sorted(src.glob("round-*/eval-*.json"))]:
         (dst / f.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(f, dst / f.relative_to(src))
@@ -35,19 +39,35 @@ for entry in sweep["runs"]:
 PY
 }
 
+committed() {  # committed SWEEP SEED [SUITE]: every run the step selects is in results/, finished
+  .venv/bin/python - "$@" <<'PY'
+import sys
+from pathlib import Path
+from flows.sweep import finished, load_sweep, not_selected
+name, seed, suites = sys.argv[1], int(sys.argv[2]), sys.argv[3:] or None
+runs = load_sweep(f"configs/sweeps/{name}.yaml")[1]
+runs = [r for r in runs if not not_selected(r, [seed], suites)]
+done = [finished(Path("results/runs") / r.run, r.config) for r in runs]
+sys.exit(0 if all(done) else 1)
+PY
+}
+
 step() {  # step SWEEP SEED [SUITE]
-  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --seed "$2" ${3:+--suite "$3"} || true  # a failed run is listed, not fatal
+  if committed "$@"; then echo "[run.sh] $*: committed in results/, skipped"; return; fi
+  # a failed run is listed in the sweep's record, not fatal
+  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --seed "$2" ${3:+--suite "$3"} || true
   collect "$1"
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
 
 # libero_object's Table I first, then the schemes and the components (cheap: see below), then
 # libero_spatial (a spatial run takes ~2x an object run), then libero_goal: one seed of everything
-# before more seeds. All of it was re-made after the cpu preset's cosine lr decay (the records made before it, at
-# a constant lr and before the gripper snap, are in results/archive/). The schemes share
-# round 0's recorded rollouts with Table I's libero_object 1-shot seed 0, so each row costs one
-# selection, one training and one evaluation; the component rows share round 0 and, where their
-# rollout settings match, the rollouts.
+# before more seeds. All of it was re-made after the cpu preset's cosine lr decay (the records
+# made before it, at a constant lr and before the gripper snap, are in results/archive/). The
+# schemes share round 0's recorded rollouts with Table I's libero_object 1-shot seed 0, so each row
+# costs one selection, one training and one evaluation; the component rows share round 0 and, where
+# their rollout settings match, the rollouts. A step whose runs are all committed in results/,
+# finished by the current stage code, is skipped (artifacts/ is a cache; a fresh clone has none).
 step cpu-table1 0 libero_object
 step cpu-table1 1 libero_object
 step cpu-table1 2 libero_object
