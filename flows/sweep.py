@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any, Literal, Optional, Union
@@ -188,3 +189,46 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
     record["wall_seconds"] = time.time() - record["started"]
     write_json(folder / "sweep.json", record)
     return record
+
+
+def committed(config_path: str | Path, results: str | Path = "results",
+              seeds: Optional[list[int]] = None, suites: Optional[list[str]] = None) -> bool:
+    """True when every run of the sweep that `seeds` / `suites` select is in `results`/runs/,
+    finished with its config by the current stage code (so re-making it would reproduce it)."""
+    runs = [r for r in load_sweep(config_path)[1] if not not_selected(r, seeds, suites)]
+    return all(finished(Path(results) / "runs" / r.run, r.config) for r in runs)
+
+
+RECORDS = ("summary.json", "config.yaml", "round-*/eval-*.json")  # what `seil report` reads of a run
+
+
+def collect(name: str, root: str | Path = "artifacts", results: str | Path = "results") -> dict[str, Any]:
+    """The records of sweep `name` (its sweep.json under `root`) copied into `results`: every run
+    finished by the current stage code as `results`/runs/<run>/ (summary, config, evaluation JSONs),
+    and the sweep's record, pointing at those copies, as `results`/sweeps/<name>/sweep.json.
+
+    `root` is a cache: a committed run whose folder under it is gone (a fresh clone) or unfinished
+    is kept as it is, when it was finished with the same config by the current code. A committed run
+    made by other code or another config is removed, so no copy outlives the code that made it."""
+    sweep = json.loads((Path(root) / "sweeps" / name / "sweep.json").read_text())
+    configs = {r.run: r.config for r in load_sweep(sweep["config_path"])[1]}
+    out = Path(results) / "sweeps" / name
+    out.mkdir(parents=True, exist_ok=True)
+    for entry in sweep["runs"]:
+        src, dst = Path(entry["run_dir"]), Path(results) / "runs" / entry["run"]
+        entry["run_dir"] = str(dst)
+        cfg = configs[entry["run"]]
+        if finished(src, cfg):
+            shutil.rmtree(dst, ignore_errors=True)
+            for f in sorted({f for pattern in RECORDS for f in src.glob(pattern)}):
+                (dst / f.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(f, dst / f.relative_to(src))
+            entry["status"] = "finished"
+        elif finished(dst, cfg):
+            entry["status"] = "finished"
+        else:
+            shutil.rmtree(dst, ignore_errors=True)
+            if entry["status"] == "finished":
+                entry["status"] = "not finished by the current stage code"
+    (out / "sweep.json").write_text(json.dumps(sweep, indent=1) + "\n")
+    return sweep

@@ -194,3 +194,47 @@ def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
     lines = res.output.splitlines()
     assert [line.split("  ")[0] for line in lines] == ["not run (seed not selected)"] * 2 + ["to run"] * 2, lines
     assert all(line.endswith("seed1") for line in lines[2:]) and all(line.endswith("seed0") for line in lines[:2]), lines
+
+
+def _finished_run(run_dir: Path, cfg, code: str | None = None) -> Path:
+    """A run folder as a finished evolve run leaves it (its records and one non-record output)."""
+    from flows.stages import stages_code
+
+    summary = {"config": json.loads(cfg.model_dump_json()), "code": code or stages_code()}
+    _write(run_dir / "summary.json", json.dumps(summary))
+    _write(run_dir / "config.yaml", "seed: 0\n")
+    _write(run_dir / "round-0" / "eval-base.json", '{"success_rate": 0.5}')
+    _write(run_dir / "round-0" / "policy" / "model.pt", "weights")
+    return run_dir
+
+
+def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_gone(tmp_path):
+    from flows.sweep import collect, committed
+
+    _write(tmp_path / "tiny.yaml", TINY_RUN)
+    cfg_path = _write(tmp_path / "mini.yaml", TINY_SWEEP.replace("run: {k: 1}", "run: {k: 1}\nseeds: [0, 1, 2]"))
+    runs = load_sweep(cfg_path)[1]
+    art, results = tmp_path / "art", tmp_path / "results"
+    # seed 0: committed earlier, its artifacts/ folder gone; seed 1: finished under artifacts/ now;
+    # seed 2: committed by other stage code and not re-made
+    old = [_finished_run(results / "runs" / r.run, r.config) for r in runs if r.seed == 0]
+    new = [_finished_run(art / "runs" / r.run, r.config) for r in runs if r.seed == 1]
+    stale = [_finished_run(results / "runs" / r.run, r.config, code="0123456789abcdef") for r in runs if r.seed == 2]
+    record = {"name": "mini", "config_path": str(cfg_path), "runs": [
+        {"run": r.run, "run_dir": str(art / "runs" / r.run), "seed": r.seed,
+         "status": "finished" if r.seed == 1 else "not run (seed not selected)"} for r in runs]}
+    _write(art / "sweeps" / "mini" / "sweep.json", json.dumps(record))
+    assert committed(cfg_path, results, seeds=[0]) and not committed(cfg_path, results, seeds=[1])
+    assert not committed(cfg_path, results, seeds=[2]) and not committed(cfg_path, results)
+
+    got = collect("mini", root=art, results=results)
+    assert [e["status"] for e in got["runs"]] == ["finished"] * 4 + ["not run (seed not selected)"] * 2
+    assert all(e["run_dir"] == str(results / "runs" / e["run"]) for e in got["runs"])
+    assert json.loads((results / "sweeps" / "mini" / "sweep.json").read_text()) == got
+    assert all((d / "summary.json").is_file() for d in old)  # kept: the cache is gone, the code the same
+    for src in new:  # copied: the records, not the outputs
+        dst = results / "runs" / src.name
+        assert sorted(str(p.relative_to(dst)) for p in dst.rglob("*") if p.is_file()) == [
+            "config.yaml", "round-0/eval-base.json", "summary.json"]
+    assert not any(d.exists() for d in stale)  # other code's records do not outlive it
+    assert committed(cfg_path, results, seeds=[0]) and committed(cfg_path, results, seeds=[1])
