@@ -10,46 +10,14 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 source scripts/env.sh
 
-collect() {  # collect SWEEP: the sweep's records from artifacts/ into results/
-  .venv/bin/python - "$1" <<'PY'
-import json, shutil, sys
-from pathlib import Path
-from flows.sweep import finished, load_sweep
-sweep = json.loads(Path(f"artifacts/sweeps/{sys.argv[1]}/sweep.json").read_text())
-configs = {r.run: r.config for r in load_sweep(sweep["config_path"])[1]}
-out = Path(f"results/sweeps/{sweep['name']}")
-out.mkdir(parents=True, exist_ok=True)
-for entry in sweep["runs"]:
-    src, dst = Path(entry["run_dir"]), Path("results/runs") / entry["run"]
-    entry["run_dir"] = str(dst)
-    if not finished(src, configs[entry["run"]]):  # by this config and the current stage code
-        if finished(dst, configs[entry["run"]]):  # committed before (artifacts/ is a cache)
-            entry["status"] = "finished"
-            continue
-        shutil.rmtree(dst, ignore_errors=True)  # a copy made by other code must not outlive its run
-        if entry["status"] == "finished":
-            entry["status"] = "not finished by the current stage code"
-        continue
-    entry["status"] = "finished"
-    shutil.rmtree(dst, ignore_errors=True)
-    for f in [src / "summary.json", src / "config.yaml", *sorted(src.glob("round-*/eval-*.json"))]:
-        (dst / f.relative_to(src)).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(f, dst / f.relative_to(src))
-(out / "sweep.json").write_text(json.dumps(sweep, indent=1) + "\n")
-PY
+collect() {  # collect SWEEP: its records from artifacts/ into results/ (flows.sweep.collect)
+  .venv/bin/python -c 'import sys; from flows.sweep import collect; collect(sys.argv[1])' "$1"
 }
 
 committed() {  # committed SWEEP SEED [SUITE]: every run the step selects is in results/, finished
-  .venv/bin/python - "$@" <<'PY'
-import sys
-from pathlib import Path
-from flows.sweep import finished, load_sweep, not_selected
+  .venv/bin/python -c 'import sys; from flows.sweep import committed
 name, seed, suites = sys.argv[1], int(sys.argv[2]), sys.argv[3:] or None
-runs = load_sweep(f"configs/sweeps/{name}.yaml")[1]
-runs = [r for r in runs if not not_selected(r, [seed], suites)]
-done = [finished(Path("results/runs") / r.run, r.config) for r in runs]
-sys.exit(0 if all(done) else 1)
-PY
+sys.exit(0 if committed(f"configs/sweeps/{name}.yaml", seeds=[seed], suites=suites) else 1)' "$@"
 }
 
 step() {  # step SWEEP SEED [SUITE]
