@@ -6,7 +6,8 @@ saturation; each `seil-round` is one resumable DAG:
                          -> select (selector scores, k per task by the scheme) -> merge-pool
 
 Round k trains pi_k on pool_k (round 0: the expert demos), measures SR_k, and, unless it is the last
-round, records demonstrations with pi_k and its EMA copy and grows pool_{k+1}. The selector is trained
+round, records demonstrations with pi_k and its EMA copy and grows pool_{k+1} (with `grow_pool` off,
+the control, pool_{k+1} is pool_k). The selector is trained
 once per run on the expert demos. Every artifact lives under `<root>/runs/<name>/`.
 """
 from __future__ import annotations
@@ -161,7 +162,9 @@ def _round(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artif
     history = [*history, sr["base"]]
     stop = k >= cfg.rounds or saturated(history, cfg.patience)
     next_pool = None
-    if not stop:
+    if not stop and not cfg.grow_pool:  # the control: the next round retrains the same pool
+        next_pool = pool
+    elif not stop:
         models = MODELS if cfg.maug else ("base",)
         records = {m: run_stage("record", cfg, rd / f"rollouts-{m}.zarr", label=f"record-{m} r{k}",
                                 params={"model": m, "round": k}, inputs={"policy": policy}, index=index)
@@ -206,7 +209,7 @@ def _evolve(config: RunConfig, name: str, t0: float, run_dir: Path, index: Optio
                                       index=index))
     stages["expert-demos"] = _stage_record(demos, cached)
     selector = None
-    if config.use_selector and config.rounds > 0:
+    if config.use_selector and config.rounds > 0 and config.grow_pool:
         selector, cached = _result(run_stage("train-selector", config, run_dir / "selector",
                                              label="train-selector", inputs={"demos": demos}, index=index))
         stages["train-selector"] = _stage_record(selector, cached)

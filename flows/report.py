@@ -28,14 +28,16 @@ MODEL_TITLES = {"base": "base model", "ema": "EMA model"}
 LAST = "last"  # a run's final round, whichever number it has (runs can stop early on saturation)
 METHODS = {"baseline": 0, "SEIL": LAST}  # Table I: round 0 is the few-shot baseline
 # The paper's orderings among ablation rows (seil-method.md: the 8-shot Long ablation and the
-# selection schemes), by the row names of configs/sweeps/: (claim, better row, worse row), each
-# compared on the last round. Table I's own claim, SEIL > baseline, compares a run's last round
-# with its round 0.
+# selection schemes), and our control's, by the row names of configs/sweeps/: (claim, better row,
+# worse row), each compared on the last round. Table I's own claim, SEIL > baseline, compares a
+# run's last round with its round 0.
 ORDERINGS = (
     ("evolve only > baseline", "evolve", "baseline"),
     ("+ M_aug + E_aug > + M_aug only", "evolve-maug-eaug", "evolve-maug"),
     ("+ M_aug + E_aug > + E_aug only", "evolve-maug-eaug", "evolve-eaug"),
     ("+ selector > no selector", "seil", "evolve-maug-eaug"),
+    # not the paper's: SEIL's gain over retraining the unchanged pool with the next training seed
+    ("SEIL > control (pool not grown)", "seil", "control"),
     ("ascending > descending", "ascending", "descending"),
     ("descending > uniform", "descending", "uniform"),
     ("ascending > uniform", "ascending", "uniform"),

@@ -121,6 +121,17 @@ def not_selected(r: SweepRun, seeds: Optional[list[int]], suites: Optional[list[
                                     ("suite", suites is None or r.suite in suites)) if not keep]
 
 
+def same_config(recorded: Any, cfg: RunConfig) -> bool:
+    """True when a run's recorded config is `cfg`. A field added to RunConfig after the run was made
+    takes its default (a new field's default keeps the behaviour it had before the field existed)."""
+    if not isinstance(recorded, dict):
+        return False
+    try:
+        return RunConfig.model_validate(recorded) == cfg
+    except pydantic.ValidationError:
+        return False
+
+
 def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
     """True when the run folder holds a summary of a finished run with exactly this config, made by
     the stages' current code; None when it was made by other code (re-running it recomputes only
@@ -129,7 +140,7 @@ def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
         return False
-    if summary.get("config") != json.loads(cfg.model_dump_json()):
+    if not same_config(summary.get("config"), cfg):
         return False
     return True if summary.get("code") == stages_code() else None
 

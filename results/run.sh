@@ -29,8 +29,10 @@ step() {  # step SWEEP SEED [SUITE]
 }
 
 # libero_object's Table I first, then the schemes and the components (cheap: see below), then
-# libero_spatial (a spatial run takes ~2x an object run), then libero_goal: one seed of everything
-# before more seeds. All of it was re-made after the cpu preset's cosine lr decay (the records
+# libero_spatial (a spatial run takes ~2x an object run), then libero_goal, then the control for
+# libero_spatial's SEIL > baseline (configs/sweeps/cpu-control.yaml: its `seil` runs are Table I's,
+# copied), then libero_10 (the long tasks, horizon 520: configs/sweeps/cpu-long.yaml): one seed of
+# everything before more seeds. All of it was re-made after the cpu preset's cosine lr decay (the records
 # made before it, at a constant lr and before the gripper snap, are in results/archive/). The
 # schemes share round 0's recorded rollouts with Table I's libero_object 1-shot seed 0, so each row
 # costs one selection, one training and one evaluation; the component rows share round 0 and, where
@@ -47,3 +49,7 @@ step cpu-table1 2 libero_spatial
 step cpu-goal 0
 step cpu-goal 1
 step cpu-goal 2
+step cpu-control 0
+step cpu-control 1
+step cpu-control 2
+step cpu-long 0

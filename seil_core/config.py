@@ -44,6 +44,10 @@ class RunConfig(pydantic.BaseModel):
         0.03, gt=0, le=0.2, description="E_aug offset bound in metres (max |dx|, |dy|).")
     maug: bool = pydantic.Field(True, description="M_aug: the EMA model rolls out beside the base model.")
     ema_decay: float = pydantic.Field(0.999, gt=0, lt=1, description="EMA decay tau (paper: 0.999).")
+    grow_pool: bool = pydantic.Field(
+        True, description="Merge each round's recorded demos into the pool. Off: the control for SEIL's gain, "
+                          "where every round records nothing and retrains the unchanged pool with its own "
+                          "training seed (seed + round), so only the new seed differs from round 0.")
     use_selector: bool = pydantic.Field(
         True, description="Score successes with the selector and keep k per task; off: keep every success.")
     selector_variant: Literal["image", "sequence"] = pydantic.Field(

@@ -91,6 +91,26 @@ def test_kill_resume_and_stale_artifact(tmp_path):
     assert not cached["r1:train-policy"] and cached["r0:merge-pool"], cached
 
 
+def test_control_retrains_the_unchanged_pool_with_the_next_seed(tmp_path):
+    """grow_pool off (the control row): no round records, selects or merges; round 1 trains on the
+    expert demos again, with its own training seed, and is evaluated like any round."""
+    (tmp_path / "tiny.yaml").write_text(TINY + "grow_pool: false\n")
+    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    proc = _evolve(tmp_path, env)
+    out, _ = proc.communicate(timeout=900)
+    assert proc.returncode == 0, out
+    run_dir = tmp_path / "art" / "runs" / "tiny"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert list(summary["run_stages"]) == ["expert-demos"]  # no selector: nothing is selected
+    assert [sorted(r["stages"]) for r in summary["rounds"]] == [
+        ["evaluate-base", "evaluate-ema", "train-policy"]] * 2, summary["rounds"]
+    assert "round 0:" in out and "pool -> 2 episodes" in out, out  # the 2 expert demos, unchanged
+    assert not list(run_dir.glob("round-*/rollouts-*")) and not list(run_dir.glob("round-*/pool.zarr"))
+    weights = [sorted((run_dir / f"round-{k:03d}" / "policy").rglob("*.pt")) for k in (0, 1)]
+    assert weights[0] and weights[1]
+    assert weights[0][0].read_bytes() != weights[1][0].read_bytes()  # seed + 1: another policy
+
+
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)

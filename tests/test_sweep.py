@@ -196,6 +196,22 @@ def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
     assert all(line.endswith("seed1") for line in lines[2:]) and all(line.endswith("seed0") for line in lines[:2]), lines
 
 
+def test_a_run_recorded_before_a_field_existed_is_the_same_run():
+    from flows.sweep import same_config
+    from seil_core.config import RunConfig
+
+    cfg = RunConfig(suite="libero_spatial", tasks=[0, 1], shots=2)
+    recorded = json.loads(cfg.model_dump_json())
+    assert same_config(recorded, cfg)
+    older = {k: v for k, v in recorded.items() if k != "grow_pool"}  # a summary from before grow_pool
+    assert same_config(older, cfg)
+    assert not same_config(older, cfg.model_copy(update={"grow_pool": False}))
+    assert not same_config({**recorded, "shots": 1}, cfg)
+    assert not same_config({**recorded, "shots": 0}, cfg)  # invalid today: not this run
+    assert not same_config({**recorded, "retired_field": 1}, cfg)
+    assert not same_config(None, cfg)
+
+
 def _finished_run(run_dir: Path, cfg, code: str | None = None) -> Path:
     """A run folder as a finished evolve run leaves it (its records and one non-record output)."""
     from flows.stages import stages_code
