@@ -10,18 +10,11 @@ observations and rendering.
 """
 from __future__ import annotations
 
-import os
-import sys
-
-# Run as a script, this file's folder would shadow the `envs` package.
-_here = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
-sys.path.insert(0, os.path.dirname(_here))
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MUJOCO_GL", "egl")
+import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import os  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402

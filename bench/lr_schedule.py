@@ -12,15 +12,11 @@ constant 44.0%, cosine 66-68%. Prints one line per checkpoint and model; --out k
 """
 from __future__ import annotations
 
-import os
-import sys
-
-_here = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]  # bench/envs.py is not envs/
-sys.path.insert(0, os.path.dirname(_here))
+import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
