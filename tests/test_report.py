@@ -286,3 +286,25 @@ def test_orderings_of_table1_and_ablation_rows(sweep_dir: Path, tmp_path: Path):
     assert table_row(found, "descending > uniform")[3:] == ["60.0 (1)", "40.0 (1)", "1 / 0 / 0", "agrees"]
     assert table_row(found, "ascending > uniform")[3:] == ["70.0 (1)", "40.0 (1)", "1 / 0 / 0", "agrees"]
     assert "+ selector" not in found  # no such rows
+
+
+def test_control_row_is_paired_with_seil_by_seed(tmp_path: Path):
+    """The control (round 0's pool retrained with the next seed) against SEIL on the last round,
+    seed by seed: SEIL 0.8 / 0.5 vs control 0.6 / 0.5 is 1 higher, 1 equal."""
+    entries = []
+    for row, last in {"seil": {0: 0.8, 1: 0.5}, "control": {0: 0.6, 1: 0.5}}.items():
+        for seed, sr in last.items():
+            name = run_name(row, 2, seed)
+            run_dir = tmp_path / "runs" / name
+            run_dir.mkdir(parents=True)
+            rounds = [(0.4, 0.4, None, None), (sr, sr, None, None)]
+            (run_dir / "summary.json").write_text(json.dumps(summary(name, 2, seed, rounds, 0.1)))
+            entries.append({"run": name, "run_dir": str(run_dir), "suite": "libero_object", "shots": 2,
+                            "row": row, "seed": seed, "status": "finished"})
+    folder = tmp_path / "sweeps" / "control"
+    folder.mkdir(parents=True)
+    (folder / "sweep.json").write_text(json.dumps({"name": "control", "rows": ["seil", "control"], "runs": entries}))
+    found = section(report(folder), "## Against the paper's orderings")
+    assert table_row(found, "SEIL > control (pool not grown)")[1:] == [
+        "libero_object", "2", "65.0 ± 21.2 (2)", "55.0 ± 7.1 (2)", "1 / 1 / 0", "agrees"]
+    assert table_row(found, "SEIL > baseline (row `seil`)")[3:] == ["65.0 ± 21.2 (2)", "40.0 ± 0.0 (2)", "2 / 0 / 0", "agrees"]
