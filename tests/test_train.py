@@ -91,7 +91,7 @@ def test_lr_schedule(state_pool, tmp_path):
     assert {lr_at(constant, s) for s in (0, 50, 99)} == {constant.lr}
     ckpt = read_checkpoint(train(state_pool, tmp_path / "cos", steps=20, overrides=TINY, progress=False))
     assert ckpt["optimizer"]["param_groups"][0]["lr"] == pytest.approx(lr_at(PolicyConfig(**ckpt["config"]), 19))
-    with pytest.raises(PolicyError, match="steps: checkpoint 20, this run 30\) \(a cosine lr schedule is fixed"):
+    with pytest.raises(PolicyError, match=r"steps: checkpoint 20, this run 30\) \(a cosine lr schedule is fixed"):
         train(state_pool, tmp_path / "cos", steps=30, overrides=TINY, progress=False)
     train(state_pool, tmp_path / "const", steps=20, overrides=CONSTANT, progress=False)
     assert read_checkpoint(train(state_pool, tmp_path / "const", steps=30, overrides=CONSTANT,
