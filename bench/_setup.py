@@ -2,9 +2,9 @@
 
 Run as a script, a bench's folder is sys.path[0], and bench/envs.py would shadow the `envs`
 package: this puts the repository root first and the folder last (still there, so that spawned
-worker processes, which re-run the script's imports with this sys.path, find this module). It also keeps
-MuJoCo/torch to one thread per process (simulation runs in worker processes) and sets the
-headless renderer, unless the caller set them.
+worker processes, which re-run the script's imports with this sys.path, find this module). It
+also keeps MuJoCo/torch to one thread per process (simulation runs in worker processes) and sets
+the headless renderer, unless the caller set them.
 """
 import os
 import sys
