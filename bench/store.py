@@ -7,6 +7,10 @@ shapes, sparse +-1 noise) plus joint_states 7, gripper_states 2, ee_states 6 and
 MB/s counts uncompressed bytes (1 MB = 1e6 bytes). The baseline writes one file of the same size with
 fsync and reads it back, in the same run and folder; ratios are store / baseline. Reads come from
 the page cache in both cases (nothing is dropped between write and read).
+
+Integrity: `read` is what every reader does (each chunk checked against the checksum manifest as it
+is read); `read, unchecked` is the same read through zarr alone; `verify` is `seil inspect
+--verify` (every file hashed against the manifest). Each is reported as a ratio to `read`.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import zarr
 
 from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 
@@ -105,6 +110,14 @@ def run(episodes: int, steps: int, folder: Path) -> dict:
                  for ep in TrajectoryStore.open(path).iter_episodes())
     t_read = time.perf_counter() - t0
     assert n_read == total
+    t0 = time.perf_counter()  # the same read with no checksum checks (zarr alone, as before the manifest)
+    raw = TrajectoryStore(path, zarr.open_group(str(path), mode="r"), "r", None)
+    n_raw = sum(sum(x.nbytes for x in ep.data.values()) + ep.first_frame.nbytes for ep in raw.iter_episodes())
+    t_read_raw = time.perf_counter() - t0
+    assert n_raw == total
+    t0 = time.perf_counter()
+    assert TrajectoryStore.open(path).damage() == []
+    t_verify = time.perf_counter() - t0
 
     block = os.urandom(8 << 20)
     c_write, c_read = copy_baseline(folder / "baseline.bin", total, block)
@@ -117,6 +130,8 @@ def run(episodes: int, steps: int, folder: Path) -> dict:
         "store_read_MBps": mb / t_read, "copy_write_fsync_MBps": mb / c_write, "copy_read_MBps": mb / c_read,
         "write_ratio": c_write / t_write, "write_fsync_ratio": c_write / t_write_sync, "read_ratio": c_read / t_read,
         "fingerprint_s": t_fingerprint, "fingerprint_MBps_on_disk": on_disk / 1e6 / t_fingerprint,
+        "read_s": t_read, "read_unchecked_s": t_read_raw, "verify_s": t_verify,
+        "checked_read_overhead": t_read / t_read_raw - 1, "verify_over_read": t_verify / t_read,
         "chunk_steps": {k: v["chunk_steps"] for k, v in store.summary()["keys"].items()},
     }
 
@@ -132,6 +147,11 @@ def table(r: dict) -> str:
              f"{r['image_compression_ratio']:.2f}x); fingerprint {r['fingerprint_s']:.2f} s", "",
              "| operation | store MB/s | file copy MB/s | store / copy |", "|---|---:|---:|---:|"]
     lines += [f"| {name} | {s:.0f} | {c:.0f} | {ratio:.2f} |" for name, s, c, ratio in rows]
+    lines += ["", "| integrity | seconds | / read |", "|---|---:|---:|",
+              f"| read (every chunk checked as read) | {r['read_s']:.2f} | 1.00 |",
+              f"| read, unchecked (zarr alone) | {r['read_unchecked_s']:.2f} | {r['read_unchecked_s'] / r['read_s']:.2f} |",
+              f"| verify (seil inspect --verify) | {r['verify_s']:.2f} | {r['verify_over_read']:.2f} |",
+              f"| finalize (manifest + fingerprint) | {r['fingerprint_s']:.2f} | {r['fingerprint_s'] / r['read_s']:.2f} |"]
     return "\n".join(lines)
 
 

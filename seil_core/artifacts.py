@@ -19,8 +19,9 @@ zarr's fsspec-backed store. A run is reconstructed from its folder alone:
         |   `-- eval.json                 success rates of base and EMA, per task and mean
         `-- round-001/ ...
 
-Every `.zarr` is a `seil_core.store.TrajectoryStore`; a finished one carries a content fingerprint,
-which is how a later stage checks that an input is exactly the one it expects.
+Every `.zarr` is a `seil_core.store.TrajectoryStore`; a finished one carries a checksum manifest
+and a fingerprint over it, which is how a later stage checks that an input is exactly the one it
+expects (and how every reader refuses a damaged one).
 """
 from __future__ import annotations
 

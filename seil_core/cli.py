@@ -26,7 +26,11 @@ def _inspect(path: str, as_json: bool) -> None:
     console.print(f"[bold]{s['path']}[/bold] (format v{s['format_version']})", soft_wrap=True)
     console.print(f"{s['episodes']} episodes, {s['steps']} steps, {s['successes']} successes, {s['scored']} scored, "
                   f"{s['bytes_on_disk'] / 1e6:.2f} MB on disk", soft_wrap=True)
-    console.print(f"fingerprint: {s['fingerprint'] or '(not finished)'}", soft_wrap=True)
+    console.print(f"fingerprint: {s['fingerprint'] or '(not finished: no checksum manifest, cannot be verified)'}",
+                  soft_wrap=True)
+    if s["manifest_files"]:
+        console.print(f"checksum manifest: {s['manifest_files']} files; their list and sizes checked on open, "
+                      "their bytes as they are read (--verify: all of them now)", soft_wrap=True)
     for title, rows in (("task", s["per_task"]), ("source", s["per_source"]), ("round", s["per_round"])):
         table = Table(title=f"per {title}", title_justify="left")
         for col in (title, *(["name"] if title == "task" else []), "episodes", "steps", "successes"):
@@ -43,6 +47,28 @@ def _inspect(path: str, as_json: bool) -> None:
     if s["first_frame_shape"]:
         table.add_row("meta/first_frame", str(tuple(s["first_frame_shape"])), "uint8", "")
     console.print(table)
+
+
+def _verify(path: str) -> None:
+    """`seil inspect --verify`: every file hashed against the manifest; exit 1 on damage."""
+    import time
+
+    from seil_core.store import StoreError, TrajectoryStore
+
+    t0 = time.perf_counter()
+    store = TrajectoryStore.open(path)
+    try:
+        problems = store.damage()
+    except StoreError as err:
+        typer.echo(f"error: {' '.join(str(err).split())}", err=True)
+        raise typer.Exit(1)
+    if problems:
+        typer.echo(f"error: {path}: damaged store, {len(problems)} file(s) differ from its checksum manifest:", err=True)
+        for p in problems:
+            typer.echo(f"  {p}", err=True)
+        raise typer.Exit(1)
+    files = store.summary()["manifest_files"]
+    typer.echo(f"verified: all {files} files match the checksum manifest ({time.perf_counter() - t0:.1f} s)")
 
 
 def register(app: typer.Typer) -> None:
@@ -173,18 +199,28 @@ def register(app: typer.Typer) -> None:
     def inspect(
         path: str = typer.Argument(..., help="Trajectory store: a local path or an fsspec URL."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+        verify: bool = typer.Option(False, "--verify", help="Also read every byte of the store and check it "
+                                    "against its checksum manifest; exit 1 on damage (or if it is not finished)."),
     ) -> None:
-        """Summarise a trajectory store: counts, keys, size.
+        """Summarise a trajectory store: counts, keys, size; with --verify, check all of it.
 
         Episodes, steps and successes per task, source and round; keys and shapes; bytes on disk;
-        the fingerprint once the store is finished.
+        the fingerprint once the store is finished. Opening a finished store already checks its
+        files' list and sizes against the manifest written when it was finished (a missing or
+        truncated chunk is an error, exit 2); --verify also hashes every byte, so an altered chunk
+        is found too, and lists every damaged chunk with the episodes it holds (exit 1).
         """
-        from seil_core.store import StoreError
+        from seil_core.store import StoreDamage, StoreError
 
         try:
             _inspect(path, as_json)
+        except StoreDamage as err:
+            typer.echo(f"error: {' '.join(str(err).split())}", err=True)
+            raise typer.Exit(1)
         except StoreError as err:
             _fail(err)
+        if verify:
+            _verify(path)
 
     @app.command("import-replay")
     def import_replay(

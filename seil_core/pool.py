@@ -22,7 +22,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from seil_core.store import EpisodeMeta, StoreError, TrajectoryStore, concat, write_subset
+from seil_core.store import EpisodeMeta, StoreError, TrajectoryStore, concat, open_finished, write_subset
 
 
 def episode_id(meta: EpisodeMeta, store: TrajectoryStore, index: int) -> tuple[str, int]:
@@ -42,7 +42,7 @@ def merge(pool_path: str | Path, add_path: str | Path, out_path: str | Path) -> 
     """The next pool at `out_path`: every episode of the pool, then those of `add` not already in it
     (in add's order). Refuses failed episodes (the pool holds demonstrations: experts and recorded
     successes) and stores whose keys or first frames differ."""
-    pool, add = TrajectoryStore.open(pool_path), TrajectoryStore.open(add_path)
+    pool, add = open_finished(pool_path), open_finished(add_path)
     failed = add.select(success=False)
     if failed:
         raise StoreError(f"{add_path}: episode {failed[0]} ({len(failed)} in all) is not a success; the pool "

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from seil_core.store import TrajectoryStore, write_subset
+from seil_core.store import TrajectoryStore, open_finished, write_subset
 
 DEFAULT_K = 15  # selected per task per round (paper)
 DEFAULT_SCHEME = "ascending"  # the paper's choice
@@ -107,7 +107,7 @@ def select(scored_path: str | Path, out_path: str | Path, k: int = DEFAULT_K, sc
     """The selected episodes of the scored store, task by task in the scheme's order, as a new store.
     Each keeps its metadata; `extra["selection"]` records {scheme, k, seed, rank}."""
     check(scheme, k)
-    src = TrajectoryStore.open(scored_path)
+    src = open_finished(scored_path)
     chosen = choose(src, k, scheme, seed)
     metas = src.metas()
     indices = [i for task in sorted(chosen) for i in chosen[task]]

@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from seil_core.store import TrajectoryStore, atomic_output, write_subset
+from seil_core.store import TrajectoryStore, atomic_output, open_finished, write_subset
 
 FORMAT = "seil-selector"
 FORMAT_VERSION = 1
@@ -309,7 +309,7 @@ def train_selector(demos_path: str | Path, out_dir: str | Path, config: Selector
     held out of the training set (the last ones of each task), else none. Returns `out_dir`.
     """
     config = config or SelectorConfig()
-    demos = TrajectoryStore.open(demos_path)
+    demos = open_finished(demos_path)
     metas = demos.metas()
     if not metas:
         raise SelectorError(f"{demos_path}: no episodes to train the selector on")
@@ -324,7 +324,7 @@ def train_selector(demos_path: str | Path, out_dir: str | Path, config: Selector
     train = _read(demos, train_idx, image)
     val, val_source = None, None
     if val_path is not None:
-        vs = TrajectoryStore.open(val_path)
+        vs = open_finished(val_path)
         val, val_source = _read(vs, list(range(len(vs))), image), str(val_path)
         _labels(val.task_names, task_names, str(val_path))
     elif held_idx:
@@ -389,7 +389,7 @@ def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | P
     """A copy of the rollouts store at `out_path` with every episode's `confidence` set to the
     selector's probability of the episode's own task. Refuses tasks the selector does not know."""
     sel = load_selector(selector_dir)
-    rollouts = TrajectoryStore.open(rollouts_path)
+    rollouts = open_finished(rollouts_path)
     indices = list(range(len(rollouts)))
     if indices and rollouts.keys["action"][0] != (len(sel.action_mean),):
         raise SelectorError(f"{rollouts_path}: actions have per-step shape {rollouts.keys['action'][0]}; the "
@@ -404,7 +404,7 @@ def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | P
 
 def accuracy(selector_dir: str | Path, store_path: str | Path) -> float:
     """Fraction of the store's episodes (e.g. held-out expert demos) whose most probable task is their own."""
-    sel, store = load_selector(selector_dir), TrajectoryStore.open(store_path)
+    sel, store = load_selector(selector_dir), open_finished(store_path)
     if not len(store):
         raise SelectorError(f"{store_path}: no episodes to measure accuracy on")
     trajs = _read(store, list(range(len(store))), sel.config.variant == "image")

@@ -2,8 +2,9 @@
 
 One Zarr v3 group, laid out like diffusion_policy's ReplayBuffer plus per-episode metadata::
 
-    trajectories.zarr/      attrs: format="seil-trajectories", format_version=1,
+    trajectories.zarr/      attrs: format="seil-trajectories", format_version=2,
     |                              keys={key: {shape, dtype}} (per-step), fingerprint (once finished)
+    |-- manifest/           (once finished) attrs: files={path: [bytes, sha256]}, chunk_len, episodes
     |-- data/               every episode concatenated along time; chunks along time only, ~1 MiB
     |   |-- action          (n_steps, 7)              float32   Blosc zstd-3, byte shuffle
     |   |-- joint_states    (n_steps, 7)              float32
@@ -25,10 +26,23 @@ writes every chunk and zarr.json to a temporary file and renames it into place, 
 partly filled chunk that an append starts in cannot tear the earlier episodes it holds (guarded by
 a test). That covers a killed process, not power loss (nothing is fsync'd). One writer at a time.
 
-Fingerprint. `finalize()` records "sha256:<hex>" over the root attributes except the fingerprint
-itself, and for each array of the format (sorted by name) its zarr.json and every chunk's encoded
-bytes (a missing chunk hashes as missing). Nothing is decoded. It identifies these bytes: a deleted,
-rewritten or appended-to store no longer matches. A finalized store refuses appends.
+Integrity. `finalize()` writes a checksum manifest (the group manifest/, in its attributes): for
+every file of the store but the root zarr.json and the manifest itself (each array's zarr.json and
+every chunk written, as its encoded bytes), its size and a sha256 digest, plus each array's chunk
+length so that a chunk can be named by the episodes it holds. It then records the fingerprint
+"sha256:<hex>" over the root attributes (except the fingerprint) and the manifest, LAST: a store is
+finished once its fingerprint is written, and a finished store refuses appends. Opening a finished
+store checks the fingerprint against its manifest and lists its files against it (sizes): a
+missing, truncated, grown or unexpected file is an error at once. Read-only, every byte read
+afterwards is checked against its digest on the way in (a `_VerifiedStore` between zarr and the
+files): an altered chunk is an error before zarr decodes it. Each error (`StoreDamage`) names the
+store, the array, the chunk and the episodes it holds; nothing is returned from a damaged chunk.
+`verify()` / `damage()` hash the whole store (`seil inspect --verify`). Zarr itself would read a
+missing chunk as its fill value, silently. A store that is not finished has no manifest: it can
+be appended to (crash-safe, as above) and read, but not verified; the commands that consume stores
+(train, selector, select, pool merge, the flows' stages) open them with `open_finished`, which
+refuses one. The manifest is only ever written by `finalize`, on a store that takes no more
+appends, so an interrupted append (before finalize) is trimmed as above and is never damage.
 """
 from __future__ import annotations
 
@@ -53,10 +67,12 @@ import numpy as np
 import pydantic
 import zarr
 from zarr.codecs import BloscCodec
+from zarr.core.buffer import default_buffer_prototype
 from zarr.core.sync import sync as zarr_sync
+from zarr.storage import WrapperStore
 
 FORMAT = "seil-trajectories"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the checksum manifest of a finished store (version 1 had only a fingerprint)
 CHUNK_BYTES = 1 << 20  # target uncompressed chunk size for data/ and first frames
 META_CHUNK = 1024  # episodes per chunk of a meta/ column
 _KEY_RE = re.compile(r"[A-Za-z0-9_.-]+")
@@ -64,6 +80,21 @@ _KEY_RE = re.compile(r"[A-Za-z0-9_.-]+")
 
 class StoreError(Exception):
     """A store or an episode is not what was expected; the message names the path, key or episode."""
+
+
+class StoreDamage(StoreError):
+    """A finished store's bytes are not those its checksum manifest records (a chunk missing,
+    truncated, altered or added); the message names the store, the array and the episodes hit."""
+
+
+MANIFEST = "manifest"  # the group whose attributes hold a finished store's checksum manifest
+MANIFEST_VERSION = 1
+_DIGEST_HEX = 32  # sha256, first 128 bits: an accidental collision is out of reach
+
+
+def _digest(b) -> str:
+    """sha256 (first 128 bits, hex) of bytes or a contiguous buffer."""
+    return hashlib.sha256(b).hexdigest()[:_DIGEST_HEX]
 
 
 class EpisodeMeta(pydantic.BaseModel):
@@ -195,6 +226,170 @@ def _append_rows(rows: list[tuple[zarr.Array, int, np.ndarray]]) -> None:
         raise errors[0]
 
 
+# -------------------------------------------------------------------- the checksum manifest
+_CHUNK_RE = re.compile(r"(?P<array>.+?)/c/(?P<chunk>\d+)(?:/\d+)*")
+
+
+def _episode_span(lo: int, hi: int) -> str:
+    return f"episode {lo}" if hi - lo == 1 else f"episodes {lo}-{hi - 1}"
+
+
+class _Namer:
+    """Names what a file of a finished store holds: its array, chunk and episodes (for errors)."""
+
+    def __init__(self, path: str, manifest: dict, ends: np.ndarray | None = None):
+        self.path, self.manifest, self.ends = path, manifest, ends
+
+    def where(self, rel: str) -> str:
+        n = int(self.manifest.get("episodes", 0))
+        m = _CHUNK_RE.fullmatch(rel)
+        if m is None:
+            node = rel.rsplit("/", 1)[0] if "/" in rel else "(root)"
+            return f"{node} metadata ({rel}; it describes every episode)"
+        array, c = m["array"], int(m["chunk"])
+        length = int(self.manifest.get("chunk_len", {}).get(array, 0))
+        if not length:
+            return f"{array} chunk {c} ({rel})"
+        lo, hi = c * length, (c + 1) * length
+        if not array.startswith("data/"):  # meta/ columns and first frames: one entry per episode
+            lo, hi = min(lo, n), min(hi, n)
+            return f"{array} chunk {c} ({_episode_span(lo, hi) if hi > lo else 'no committed episode'})"
+        steps = int(self.manifest.get("steps", 0))
+        hi = min(hi, steps)
+        span = f"steps {lo}-{hi - 1}"
+        if self.ends is not None and len(self.ends) and hi > lo:
+            starts = np.concatenate([[0], self.ends[:-1]])
+            hit = np.flatnonzero((starts < hi) & (self.ends > lo))
+            if len(hit):
+                span += f", {_episode_span(int(hit[0]), int(hit[-1]) + 1)}"
+        return f"{array} chunk {c} ({span})"
+
+    def problem(self, rel: str, expected: list | None, found: int | None, digest: str | None = None) -> str:
+        """One line for a file that does not match the manifest: expected [size, digest] or None,
+        found its size (None: missing) and, when read, its digest."""
+        where = self.where(rel)
+        if expected is None:
+            return f"{where} is not in the manifest (written after the store was finished)"
+        if found is None:
+            return f"{where} is missing (the manifest records {expected[0]} bytes)"
+        if found != expected[0]:
+            how = "truncated" if found < expected[0] else "grown"
+            return f"{where} is {how}: {found} bytes, the manifest records {expected[0]}"
+        return f"{where} is altered: its checksum {digest} is not the manifest's {expected[1]}"
+
+    def error(self, problems: list[str]) -> StoreDamage:
+        shown = "; ".join(problems[:5]) + (f"; and {len(problems) - 5} more" if len(problems) > 5 else "")
+        return StoreDamage(f"{self.path}: damaged store: {shown}. The store's bytes are not those recorded "
+                           "when it was finished, so nothing is read from it: re-make it or restore a copy "
+                           f"(`seil inspect --verify {self.path}` lists every damaged chunk)")
+
+
+def _fingerprint_of(attrs: dict, manifest: dict) -> str:
+    body = {"attrs": {k: v for k, v in attrs.items() if k != "fingerprint"}, "manifest": manifest}
+    return "sha256:" + hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _list_files(fs, root: str) -> dict[str, int]:
+    """Every file under the store's root (relative path -> size), except the root zarr.json and the
+    manifest, which the fingerprint covers."""
+    root = root.rstrip("/")
+    out = {}
+    for p, info in fs.find(root, detail=True, withdirs=False).items():
+        p = p.rstrip("/")
+        rel = p[len(root) + 1:] if p.startswith(root + "/") else p
+        if rel not in ("zarr.json", f"{MANIFEST}/zarr.json"):
+            out[rel] = int(info["size"])
+    return out
+
+
+def _hash_files(fs, root: str, rels: list[str]) -> dict[str, tuple[int, str] | None]:
+    """rel -> (size, digest) of each file as it is now (None: missing), read in batches."""
+    root = root.rstrip("/")
+    out: dict[str, tuple[int, str] | None] = {}
+    for batch in (rels[i : i + 64] for i in range(0, len(rels), 64)):
+        paths = [f"{root}/{r}" for r in batch]
+        blobs = fs.cat(paths, on_error="omit")
+        for r, p in zip(batch, paths):
+            b = blobs.get(p)
+            out[r] = None if b is None else (len(b), _digest(b))
+    return out
+
+
+def _read_manifest(path: str, fs, root: str, attrs: dict) -> dict:
+    try:
+        meta = json.loads(fs.cat_file(f"{root.rstrip('/')}/{MANIFEST}/zarr.json"))
+        manifest = meta["attributes"]
+        files = manifest["files"]
+    except FileNotFoundError:
+        raise StoreDamage(f"{path}: damaged store: it is finished (fingerprint {attrs['fingerprint']}) but its "
+                          f"checksum manifest ({MANIFEST}/zarr.json) is missing; re-make it") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise StoreDamage(f"{path}: damaged store: its checksum manifest ({MANIFEST}/zarr.json) is unreadable "
+                          f"({e}); re-make it") from None
+    if _fingerprint_of(attrs, manifest) != attrs["fingerprint"]:
+        raise StoreDamage(f"{path}: damaged store: its root attributes or checksum manifest changed after it was "
+                          f"finished (they no longer hash to its fingerprint {attrs['fingerprint']}); re-make it")
+    if not isinstance(files, dict):
+        raise StoreDamage(f"{path}: damaged store: its checksum manifest has no file table; re-make it")
+    return manifest
+
+
+def _check_manifest(path: str, fs, root: str, attrs: dict) -> dict:
+    """The manifest of a finished store, once its fingerprint and the files' list and sizes agree
+    with it (cheap: one listing, nothing read); StoreDamage naming every mismatch otherwise."""
+    manifest = _read_manifest(path, fs, root, attrs)
+    files, present = manifest["files"], _list_files(fs, root)
+    bad = sorted(set(files) ^ set(present)) + sorted(r for r in files if r in present and present[r] != files[r][0])
+    if bad:
+        namer = _Namer(path, manifest, _ends_if_intact(path, fs, root, manifest, set(bad)))
+        raise namer.error([namer.problem(r, files.get(r), present.get(r)) for r in bad])
+    return manifest
+
+
+def _ends_if_intact(path: str, fs, root: str, manifest: dict, bad: set[str]) -> np.ndarray | None:
+    """meta/episode_ends, read past the damage elsewhere, to name the episodes a data chunk holds."""
+    if any(r.startswith("meta/episode_ends/") for r in bad):
+        return None
+    try:
+        g = zarr.open_group(store=zarr.storage.LocalStore(_local(path), read_only=True) if _is_local(path)
+                            else zarr.storage.FsspecStore(fs, path=root, read_only=True), mode="r")
+        return np.asarray(g["meta/episode_ends"][: int(manifest.get("episodes", 0))])
+    except Exception:  # only for the message; the damage is reported either way
+        return None
+
+
+class _VerifiedStore(WrapperStore):
+    """A read-only zarr store that checks every file it hands zarr against the checksum manifest:
+    a file the manifest records must be there with the same size and digest, and a file it does not
+    record must be absent (zarr reads it as fill). Anything else raises StoreDamage, before zarr
+    decodes a byte of it."""
+
+    def __init__(self, store, manifest: dict, namer: _Namer):
+        super().__init__(store)
+        self.files, self.namer = manifest["files"], namer
+
+    async def get(self, key: str, prototype=None, byte_range=None):
+        if prototype is None:
+            prototype = default_buffer_prototype()
+        whole = await self._store.get(key, prototype)
+        if key not in ("zarr.json", f"{MANIFEST}/zarr.json"):
+            expected = self.files.get(key)
+            if whole is not None or expected is not None:
+                found = digest = None
+                if whole is not None:
+                    view = whole.as_numpy_array()  # no copy; hashed off the event loop (sha256 drops the GIL)
+                    found = view.nbytes
+                    digest = await asyncio.to_thread(_digest, view) if found > 65536 else _digest(view)
+                if expected is None or found != expected[0] or digest != expected[1]:
+                    raise self.namer.error([self.namer.problem(key, expected, found, digest)])
+        if whole is None or byte_range is None:
+            return whole
+        return await self._store.get(key, prototype, byte_range)
+
+    async def get_partial_values(self, prototype, key_ranges):
+        return [await self.get(key, prototype, byte_range) for key, byte_range in key_ranges]
+
+
 class _BlockReader:
     """Reads axis-0 ranges of an array, keeping the last chunk-aligned block so that consecutive
     episodes decode each chunk once."""
@@ -262,12 +457,26 @@ class TrajectoryStore:
         if root_meta.get("node_type") != "group" or attrs.get("format") != FORMAT:
             raise StoreError(f"{path_or_url}: not a {FORMAT} store (format attribute is "
                              f"{attrs.get('format')!r}, expected {FORMAT!r})")
+        if attrs.get("format_version") == 1:
+            raise StoreError(f"{path_or_url}: format_version 1, made before stores carried a checksum manifest "
+                             f"(version {FORMAT_VERSION}); its content cannot be verified. Re-make it (a run's "
+                             "stages re-make theirs on their own: their keys changed with the format)")
         if attrs.get("format_version") != FORMAT_VERSION:
             raise StoreError(f"{path_or_url}: format_version {attrs.get('format_version')!r}; "
                              f"this code reads version {FORMAT_VERSION}")
-        group = zarr.open_group(store=_zarr_store(path_or_url, mode == "r", storage_options),
-                                mode="r" if mode == "r" else "r+")
-        return cls(path_or_url, group, mode, storage_options)
+        manifest = None
+        if attrs.get("fingerprint") is not None:
+            manifest = _check_manifest(str(path_or_url), fs, root, attrs)
+        zstore = _zarr_store(path_or_url, mode == "r", storage_options)
+        if manifest is not None and mode == "r":
+            zstore = _VerifiedStore(zstore, manifest, _Namer(str(path_or_url), manifest))
+        group = zarr.open_group(store=zstore, mode="r" if mode == "r" else "r+")
+        store = cls(path_or_url, group, mode, storage_options)
+        if manifest is not None:
+            store._manifest = manifest
+            if isinstance(zstore, _VerifiedStore):
+                zstore.namer.ends = store._ends
+        return store
 
     @staticmethod
     def _create_frames(group: zarr.Group, shape: tuple[int, int, int]) -> zarr.Array:
@@ -279,6 +488,7 @@ class TrajectoryStore:
         """Read the schema and find the committed episodes; in mode "a" trim what lies beyond them."""
         g, attrs = self._group, self._group.attrs.asdict()
         self._fingerprint: str | None = attrs.get("fingerprint")
+        self._manifest: dict | None = getattr(self, "_manifest", None) if self._fingerprint else None
         try:
             self._meta = {name: g[f"meta/{name}"] for name in _COLUMNS}
             ends_array = g["meta/episode_ends"]
@@ -569,8 +779,9 @@ class TrajectoryStore:
                              f"{len(idx)} indices and values of shape {vals.shape}")
         was_final = self._fingerprint is not None
         if was_final:
+            self.check()  # a damaged store is not re-finished (that would bless the damage)
             del self._group.attrs["fingerprint"]
-            self._fingerprint = None
+            self._fingerprint, self._manifest = None, None
         column = self._meta["confidence"][: len(self)]
         column[idx] = vals
         self._meta["confidence"][: len(self)] = column
@@ -581,17 +792,72 @@ class TrajectoryStore:
             self.finalize()
 
     def finalize(self) -> str:
-        """Compute and record the content fingerprint; the store then refuses appends."""
+        """Write the checksum manifest and then the fingerprint (module docstring); the store is
+        then finished and refuses appends. Returns the fingerprint."""
         self._check_writable("finalize")
         if self._fingerprint is None:
-            fp = self.compute_fingerprint()
-            self._group.attrs["fingerprint"] = fp
-            self._fingerprint = fp
+            manifest = self._scan()
+            self._group.create_group(MANIFEST, overwrite=True, attributes=manifest)
+            fp = _fingerprint_of(self._group.attrs.asdict(), manifest)
+            self._group.attrs["fingerprint"] = fp  # last: the store is finished from here on
+            self._fingerprint, self._manifest = fp, manifest
         return self._fingerprint
 
+    def _scan(self) -> dict:
+        """The manifest of the store's files as they are now: each one's size and digest."""
+        fs, root = fsspec.core.url_to_fs(self._path, **(self._so or {}))
+        present = _list_files(fs, root)
+        stale = sorted(r for r in present if r.startswith(f"{MANIFEST}/"))
+        if stale:
+            raise StoreError(f"{self._path}: unexpected files under {MANIFEST}/ ({stale[:3]}); cannot finish it")
+        hashed = _hash_files(fs, root, sorted(present))
+        missing = sorted(r for r, v in hashed.items() if v is None)
+        if missing:
+            raise StoreError(f"{self._path}: files vanished while it was being finished ({missing[:3]})")
+        return {"version": MANIFEST_VERSION, "digest": f"sha256/{_DIGEST_HEX * 4}",
+                "episodes": len(self), "steps": self.n_steps,
+                "chunk_len": {name: int(arr.chunks[0]) for name, arr in self._arrays()},
+                "files": {r: [v[0], v[1]] for r, v in sorted(hashed.items())}}
+
+    def damage(self) -> list[str]:
+        """Every file of a finished store that is not what its manifest records (missing, truncated,
+        altered or added), one line each naming the array, chunk and episodes; [] if none. Reads and
+        hashes the whole store. StoreError if the store is not finished (nothing to check against)."""
+        if self._fingerprint is None or self._manifest is None:
+            raise StoreError(f"{self._path}: not finished: it has no checksum manifest to verify against")
+        fs, root = fsspec.core.url_to_fs(self._path, **(self._so or {}))
+        try:
+            attrs = json.loads(fs.cat_file(f"{root.rstrip('/')}/zarr.json")).get("attributes", {})
+        except (OSError, ValueError) as e:
+            return [f"its root zarr.json is missing or unreadable ({e})"]
+        if attrs.get("fingerprint") != self._fingerprint:
+            return [f"it changed since it was opened (fingerprint {self._fingerprint}, now "
+                    f"{attrs.get('fingerprint')})"]
+        try:
+            manifest = _read_manifest(self._path, fs, root, attrs)
+        except StoreDamage as e:
+            return [str(e).split(": damaged store: ", 1)[-1]]
+        files = manifest["files"]
+        present = _list_files(fs, root)
+        hashed = _hash_files(fs, root, sorted(present))
+        namer = _Namer(self._path, self._manifest, self._ends)
+        out = []
+        for r in sorted(set(files) | set(hashed)):
+            got = hashed.get(r)
+            if got is None or r not in files or tuple(files[r]) != got:
+                out.append(namer.problem(r, files.get(r), None if got is None else got[0],
+                                         None if got is None else got[1]))
+        return out
+
     def verify(self) -> bool:
-        """True if the store is finalized and its bytes still hash to the recorded fingerprint."""
-        return self._fingerprint is not None and self.compute_fingerprint() == self._fingerprint
+        """True if the store is finished and every byte of it is what its manifest records."""
+        return self._fingerprint is not None and self._manifest is not None and not self.damage()
+
+    def check(self) -> None:
+        """`verify`, raising StoreDamage (naming what is damaged) or StoreError (not finished)."""
+        problems = self.damage()
+        if problems:
+            raise _Namer(self._path, self._manifest or {}).error(problems)
 
     def _arrays(self) -> list[tuple[str, zarr.Array]]:
         arrays = [(f"data/{k}", a) for k, a in self._data.items()]
@@ -601,25 +867,11 @@ class TrajectoryStore:
         return sorted(arrays)
 
     def compute_fingerprint(self) -> str:
-        """The fingerprint of the store as it is now (see the module docstring for what it covers)."""
-        fs, root = fsspec.core.url_to_fs(self._path, **(self._so or {}))
-        h = hashlib.sha256()
-        attrs = {k: v for k, v in self._group.attrs.asdict().items() if k != "fingerprint"}
-        h.update(json.dumps(attrs, sort_keys=True).encode())
-        for name, arr in self._arrays():
-            keys = ["zarr.json"] + [arr.metadata.encode_chunk_key(c)
-                                    for c in itertools.product(*(range(n) for n in arr.cdata_shape))]
-            for batch in (keys[i : i + 64] for i in range(0, len(keys), 64)):
-                paths = [f"{root}/{name}/{k}" for k in batch]
-                blobs = fs.cat(paths, on_error="omit")
-                if batch[0] == "zarr.json" and paths[0] not in blobs:  # also guards the key form fs.cat returns
-                    raise StoreError(f"{self._path}: cannot read {name}/zarr.json to fingerprint it")
-                for k, p in zip(batch, paths):
-                    b = blobs.get(p)
-                    h.update(f"{name}/{k}:{-1 if b is None else len(b)}\n".encode())
-                    if b is not None:
-                        h.update(b)
-        return "sha256:" + h.hexdigest()
+        """The fingerprint the store would have if it were finished now (what `finalize` records)."""
+        if self._fingerprint is not None:
+            self.check()
+            return self._fingerprint
+        return _fingerprint_of(self._group.attrs.asdict(), self._scan())
 
     def summary(self) -> dict[str, Any]:
         """Counts per task, source and round, keys and shapes, size on disk (for `seil inspect`)."""
@@ -650,6 +902,7 @@ class TrajectoryStore:
             "first_frame_shape": list(self.first_frame_shape) if self.first_frame_shape else None,
             "bytes_on_disk": int(fs.du(root, total=True)),
             "fingerprint": self._fingerprint,
+            "manifest_files": len(self._manifest["files"]) if self._manifest else None,
         }
 
 
@@ -659,8 +912,18 @@ def open_checked(path_or_url: str | Path, fingerprint: str, storage_options: dic
     if store.fingerprint != fingerprint:
         raise StoreError(f"{path_or_url}: fingerprint is {store.fingerprint}, expected {fingerprint} "
                          "(deleted, overwritten or not finished)")
-    if not store.verify():
-        raise StoreError(f"{path_or_url}: content no longer matches its fingerprint {fingerprint}")
+    store.check()
+    return store
+
+
+def open_finished(path_or_url: str | Path, storage_options: dict | None = None) -> TrajectoryStore:
+    """Open a store read-only for a command that consumes it (train, score, select, merge): it must
+    be finished, so that every byte read is checked against its checksum manifest."""
+    store = TrajectoryStore.open(path_or_url, "r", storage_options)
+    if store.fingerprint is None:
+        raise StoreError(f"{path_or_url}: not finished (no checksum manifest: its writer has not finalized it, "
+                         "or stopped before it did), so its content cannot be verified and it is not read. "
+                         "Let its writer finish, or finish it yourself: TrajectoryStore.open(path, 'a').finalize()")
     return store
 
 

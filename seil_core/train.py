@@ -34,7 +34,7 @@ from seil_core.language import embed_instructions, minilm_available
 from seil_core.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, BakuPolicy, PolicyError, checkpoint_config,
                               read_checkpoint)
 from seil_core.policy_config import PolicyConfig
-from seil_core.store import StoreError, TrajectoryStore
+from seil_core.store import StoreError, TrajectoryStore, open_finished
 
 LATEST = "checkpoint-latest.pt"
 
@@ -168,7 +168,7 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
     if out.exists() and not out.is_dir():
         raise PolicyError(f"{out}: exists and is not a folder; out_dir must be a folder for checkpoints")
     try:
-        store = TrajectoryStore.open(pool_path)
+        store = open_finished(pool_path)
     except StoreError as e:
         raise PolicyError(str(e)) from None
     pool_id = _pool_identity(store)
@@ -197,7 +197,10 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
                               "resume with the same seed or pass another out_dir")
     config = _resolve_lang(config, None)
 
-    data = PoolData(store, config)
+    try:
+        data = PoolData(store, config)  # every byte checked against the pool's manifest as it is read
+    except StoreError as e:
+        raise PolicyError(str(e)) from None
     if data.skipped:
         warnings.warn(f"{store.path}: training on {data.n_episodes} successful episodes; {data.skipped} "
                       "failed (or too short) episode(s) skipped", stacklevel=2)

@@ -77,7 +77,7 @@ def test_finalize_fingerprint_verify(tmp_path):
         chunk = next(chunk.iterdir())
     chunk.write_bytes(chunk.read_bytes()[:-1] + b"\0")
     assert not TrajectoryStore.open(s.path).verify()
-    with pytest.raises(StoreError, match="no longer matches"):
+    with pytest.raises(StoreError, match="damaged store: data/action chunk 0 .* is altered"):
         open_checked(s.path, fp)
     with pytest.raises(StoreError, match="expected sha256:0"):
         open_checked(s.path, "sha256:0")
