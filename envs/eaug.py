@@ -109,7 +109,12 @@ def _tilt(q0_wxyz: np.ndarray, q1_wxyz: np.ndarray) -> float:
 def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
             context: str) -> tuple[dict[str, list[float]], int]:
     """Perturb the scene of `env` (already set to `state`) and settle it. Returns the applied
-    offsets {object: [dx, dy]} and the number of placements tried; deterministic given `seed`."""
+    offsets {object: [dx, dy]} and the number of placements tried.
+
+    The offsets are a function of (task, `state`, `seed`, `eaug`) alone, the same in every
+    process: every draw from the seeded RNG goes to the objects in `env.object_names` order
+    (LIBERO's BDDL declaration order, the same in every process), first the initial offsets, then
+    on each retry the redrawn ones."""
     rng = np.random.default_rng(seed)
     m, d = env._model, env._data
     cache = env._eaug_cache
@@ -168,8 +173,13 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
                     problems.append(f"{n} off by {drift * 100:.1f} cm, tilted {np.degrees(tilt):.0f} deg")
         if not bad:
             return {n: [float(v) for v in offsets[n]] for n in names}, attempt
-        for n in {_root(support, b) for b in bad}:
-            own[n] = rng.uniform(-eaug.magnitude, eaug.magnitude, 2)
+        # Redrawn in `free` order, never in a set's: a set of names iterates in an order set by
+        # the process's string-hash randomisation (PYTHONHASHSEED), which handed the same draws to
+        # different objects in two workers given the same seed.
+        redraw = {_root(support, b) for b in bad}
+        for n in free:
+            if n in redraw:
+                own[n] = rng.uniform(-eaug.magnitude, eaug.magnitude, 2)
     recent = "; ".join(problems[-5:])
     raise EAugError(f"E_aug found no valid placement for {context} seed {seed} in {eaug.max_tries} "
                     f"tries (magnitude {eaug.magnitude} m); last problems: {recent}")

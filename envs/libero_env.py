@@ -116,6 +116,11 @@ class LiberoEnv:
         self._robot = self.raw.robots[0]
         problem = self.raw.parsed_problem
         self.goal_predicates = [tuple(p) for p in problem["goal_state"]]
+        # Both orders come from the BDDL file as written (movable objects: its :objects, as LIBERO
+        # fills objects_dict; entities: goal-predicate order), so they are the same in every
+        # process: E_aug draws offsets in object_names order, object_states is laid out in
+        # task_objects order. Nothing here may iterate a set of names (its order follows the
+        # process's string-hash randomisation).
         self.object_names = list(self.raw.objects_dict)
         self.task_objects = _goal_entities(problem["goal_state"])
         self._articulated = {p[1] for p in self.goal_predicates if p[0] in _ARTICULATION_PREDICATES}

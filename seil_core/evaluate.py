@@ -7,6 +7,14 @@ any step. The success rate of a task is successes / episodes and the suite's is 
 tasks. With `eaug` the same episodes start from the official states plus small E_aug offsets
 (seeded by (seed, task, j), identical for every model: a robustness view, not LIBERO's protocol).
 
+Every episode row, in every view, records where it started: `init_state_index` (j modulo the
+task's official states), `seed` (the E_aug seed; None in the official view) and `eaug_offsets`
+({object: [dx, dy]} of every movable object; {} in the official view). The offsets are a function
+of (task, init_state_index, seed, E_aug settings) alone, not of the model or of the worker process
+that ran the episode (envs/eaug.py), so two models evaluated with the same `seed` and `eaug` get
+per episode the same (init_state_index, seed, eaug_offsets). A lost episode records {} (its worker
+reported no offsets).
+
 An episode the pool could not run (worker crash or timeout after its retry) counts as a failure
 and is reported (`lost`). Videos: MP4s of the agentview camera of the first `videos` episodes of
 each task; only those episodes render (state mode renders nothing otherwise).
