@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import hashlib
 import json
 import shutil
 import sys
@@ -21,18 +22,18 @@ from typing import Any, Callable
 from prefect import task
 from prefect.futures import PrefectFuture
 
-from flows.caching import (Artifact, Kind, StageKeyPolicy, code_hash, copy_artifact, find_reusable, make_artifact,
-                           manifest_path, record_output, stage_key, valid_output, write_manifest)
+from flows.caching import (Artifact, Kind, StageKeyPolicy, code_closure, code_hash, copy_artifact, find_reusable,
+                           make_artifact, manifest_path, record_output, stage_key, valid_output, write_manifest)
 from seil_core.config import RunConfig
 
 
 # ----------------------------------------------------------------------------- stage bodies
 def demos_body(cfg: RunConfig, out: str) -> dict:
     """Round 0's pool: the user's demo store (copied, so the run owns it) or scripted experts'."""
-    from seil_core.store import TrajectoryStore, write_subset
+    from seil_core.store import open_finished, write_subset
 
     if cfg.demos:
-        src = TrajectoryStore.open(cfg.demos)
+        src = open_finished(cfg.demos)
         indices = [i for i, m in enumerate(src.metas()) if m.source == "expert" and m.success
                    and (cfg.tasks is None or m.task_index in cfg.tasks)]
         if not indices:
@@ -80,9 +81,9 @@ def selector_body(cfg: RunConfig, out: str, demos: Artifact) -> dict:
 def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None, **rollouts: Artifact) -> dict:
     """Recorded demos (successes of every rollout store) -> scored -> k per task by the scheme.
     Without the selector every success is kept."""
-    from seil_core.store import TrajectoryStore, atomic_output, concat, write_subset
+    from seil_core.store import concat, open_finished, write_subset
 
-    stores = [TrajectoryStore.open(a.path) for _, a in sorted(rollouts.items())]
+    stores = [open_finished(a.path) for _, a in sorted(rollouts.items())]
     work = Path(out).parent / f".{Path(out).name}.work"
     work.mkdir(parents=True, exist_ok=True)
     rd = concat(stores, work / "recorded.zarr") if len(stores) > 1 else stores[0]
@@ -141,38 +142,45 @@ def _side_by_side_workers(cfg: RunConfig) -> int:
 
 @dataclass(frozen=True)
 class Stage:
+    """One stage: its body, the kind of artifact it makes and the RunConfig fields it uses.
+
+    Its cache key's code part is derived from the code, not listed here: `code` hashes the body's
+    source, the helpers of flows/stages.py it names (recursively) and every project module it
+    imports directly or transitively (`modules`, found by static analysis of the source files, see
+    `flows.caching.code_closure`)."""
+
     name: str
     kind: Kind
     body: Callable[..., dict]
-    modules: tuple[str, ...]              # whose source is the stage's code (its cache key)
     fields: tuple[str, ...]               # the RunConfig fields it uses (its cache key)
+
+    @property
+    def modules(self) -> tuple[str, ...]:
+        """The project modules whose whole source is part of the stage's code (derived)."""
+        return code_closure(self.body).modules
+
+    @property
+    def code(self) -> str:
+        """The code part of the stage's cache key."""
+        return code_hash(self.body)
 
 
 _EAUG = ("eaug", "eaug_magnitude")
 STAGES = {s.name: s for s in [
-    Stage("expert-demos", "store", demos_body, ("envs.demos", "envs.experts", "envs.libero_env", "envs.eaug"),
-          ("suite", "tasks", "shots", "demos", "obs", "seed")),
-    Stage("train-policy", "checkpoint", train_body,
-          ("seil_core.train", "seil_core.policy", "seil_core.policy_config", "seil_core.ema", "seil_core.normalize",
-           "seil_core.dataset", "seil_core.language"),
-          ("preset", "train_steps", "seed", "obs", "ema_decay")),
-    Stage("record", "store", record_body, ("seil_core.rollout", "seil_core.actors", "seil_core.policy",
-                                           "envs.libero_env", "envs.eaug"),
-          ("suite", "tasks", "rollouts_per_model", *_EAUG, "seed", "horizon")),
-    Stage("train-selector", "selector", selector_body, ("seil_core.selector",),
-          ("selector_variant", "selector_epochs", "seed")),
-    Stage("select", "store", select_body, ("seil_core.selector", "seil_core.selection"),
-          ("use_selector", "k", "scheme", "seed")),
-    Stage("merge-pool", "store", merge_body, ("seil_core.pool",), ()),
-    Stage("evaluate", "json", eval_body, ("seil_core.evaluate", "seil_core.actors", "seil_core.policy",
-                                          "envs.libero_env"),
-          ("suite", "tasks", "eval_episodes", "eval_eaug_magnitude", "seed", "horizon")),
+    Stage("expert-demos", "store", demos_body, ("suite", "tasks", "shots", "demos", "obs", "seed")),
+    Stage("train-policy", "checkpoint", train_body, ("preset", "train_steps", "seed", "obs", "ema_decay")),
+    Stage("record", "store", record_body, ("suite", "tasks", "rollouts_per_model", *_EAUG, "seed", "horizon")),
+    Stage("train-selector", "selector", selector_body, ("selector_variant", "selector_epochs", "seed")),
+    Stage("select", "store", select_body, ("use_selector", "k", "scheme", "seed")),
+    Stage("merge-pool", "store", merge_body, ()),
+    Stage("evaluate", "json", eval_body, ("suite", "tasks", "eval_episodes", "eval_eaug_magnitude", "seed", "horizon")),
 ]}
 
 
 def stages_code() -> str:
-    """One hash of the source of every module any stage runs (the code part of all stage keys)."""
-    return code_hash(tuple(sorted({m for s in STAGES.values() for m in s.modules})))
+    """One hash of the code of every stage (the code parts of all stage keys): a run finished by
+    other code is not this code's run."""
+    return hashlib.sha256("".join(f"{n}\0{s.code}\0" for n, s in sorted(STAGES.items())).encode()).hexdigest()[:16]
 
 
 @task(cache_policy=StageKeyPolicy(), persist_result=True)
@@ -276,7 +284,7 @@ def run_stage(stage_name: str, cfg: RunConfig, out: str | Path, *, label: str, p
     params = params or {}
     inputs = inputs or {}
     config = {f: getattr(cfg, f) for f in stage.fields} | {"params": params}
-    key = stage_key(stage_name, stage.modules, config, inputs)
+    key = stage_key(stage_name, stage.code, config, inputs)
     fresh = valid_output(out, key) is None
     options: dict[str, Any] = {"name": stage_name, "task_run_name": label, "refresh_cache": fresh}
     if result_storage is not None:
