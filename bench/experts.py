@@ -2,7 +2,7 @@
 horizon"), over the official initial states (optionally E_aug-perturbed).
 
     python bench/experts.py --suite libero_object [--tasks 0 3 ...] [--init-states 50]
-                            [--workers 2] [--eaug 0.03 --seed 0] --out bench/out/experts_libero_object.json
+                            [--workers 2] [--eaug-magnitude 0.03 --seed 0] --out bench/out/experts_libero_object.json
 
 Prints a markdown table (task, successes / episodes, rate, mean episode length of the successes,
 failed initial states) headed by the command that produced it; the JSON holds the same plus every
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--tasks", nargs="*", default=None, help="task indices or names (default: all)")
     p.add_argument("--init-states", type=int, default=50, help="the first N official initial states")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--eaug", type=float, default=None, help="E_aug magnitude in metres (default: off)")
+    p.add_argument("--eaug-magnitude", dest="eaug", type=float, default=None, help="E_aug magnitude in metres (default: off)")
     p.add_argument("--seed", type=int, default=0, help="E_aug seed base (episode seed = base + init state)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)

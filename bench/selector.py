@@ -22,7 +22,7 @@ PAPER = {"image": {1: 57.0, 2: 61.0, 4: 63.5, 8: 85.0}, "sequence": {1: 53.0, 2:
 
 
 def _generate(path: Path, shots: int, workers: int) -> None:
-    from envs.demos import generate_demos
+    from seil_core.demos import generate_demos
 
     t0 = time.perf_counter()
     generate_demos("libero_object", shots, path, workers=workers,

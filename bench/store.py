@@ -14,6 +14,8 @@ is read); `read, unchecked` is the same read through zarr alone; `verify` is `se
 """
 from __future__ import annotations
 
+import _setup  # noqa: F401  (first: the repository before bench/ on sys.path)
+
 import argparse
 import json
 import os

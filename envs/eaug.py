@@ -15,12 +15,16 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from envs.errors import SeilError
+
 if TYPE_CHECKING:
     from envs.libero_env import LiberoEnv
 
 
-class EAugError(RuntimeError):
-    """No valid perturbed placement was found within `max_tries`."""
+class EAugError(SeilError, RuntimeError):
+    """No valid perturbed placement was found within `max_tries` (a simulator failure)."""
+
+    exit_code = 1
 
 
 @dataclass(frozen=True)

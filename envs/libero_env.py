@@ -15,7 +15,10 @@ Quaternions returned by this module are (x, y, z, w), robosuite's convention.
 """
 from __future__ import annotations
 
+import logging
 import os
+import sys
+import threading
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco/robosuite are imported: headless GL
 
@@ -42,7 +45,31 @@ _UNSTABLE_WARNINGS = {
 }
 
 
+_ROBOSUITE_IMPORT = threading.Lock()
+
+
+def import_robosuite() -> None:
+    """Import robosuite (under LIBERO's envs) without its package-import notice. Without a
+    `robosuite/macros_private.py` (its setup_macros.py would write one into site-packages),
+    robosuite's `__init__` logs "No private macro file found!" and two more warnings on its
+    `robosuite_logs` logger, in every process that imports it: each simulator worker (spawned,
+    it imports everything again) printed those three lines. Here the logger drops records below
+    ERROR during that import only; robosuite's later warnings show as before. Every robosuite
+    import of the project comes through here first (LIBERO's envs import robosuite)."""
+    with _ROBOSUITE_IMPORT:
+        if "robosuite" in sys.modules:
+            return
+        logger = logging.getLogger("robosuite_logs")
+        level = logger.level
+        logger.setLevel(logging.ERROR)
+        try:
+            import robosuite  # noqa: F401
+        finally:
+            logger.setLevel(level)
+
+
 def _suite_goal_entities(suite: str) -> list[list[str]]:
+    import_robosuite()
     from libero.libero.envs import bddl_utils
 
     return [_goal_entities(bddl_utils.robosuite_parse_problem(t.bddl_file)["goal_state"])
@@ -83,6 +110,7 @@ class LiberoEnv:
 
     def __init__(self, spec: TaskSpec, *, obs_mode: str = "state", image_size: int = 128,
                  antialias: bool = True, seed: int | None = None):
+        import_robosuite()
         from libero.libero.envs.env_wrapper import ControlEnv
 
         self.spec = spec

@@ -125,30 +125,31 @@ def _result(future) -> tuple[Artifact, bool]:
 
 
 @flow(name="seil-round", task_runner=ThreadPoolTaskRunner(max_workers=2), log_prints=True)
-def round_flow(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artifact | None,
+def round_flow(cfg: RunConfig, run_dir: str, round_index: int, pool: Artifact, selector: Artifact | None,
                history: list[float], index: Optional[str] = None) -> dict[str, Any]:
     """One round: train, evaluate, and (unless the run stops here) record, select and merge."""
     with interrupt_stages_on_exit():  # a stop must not wait for the stages running in the threads
-        return _round(cfg, run_dir, k, pool, selector, history, index)
+        return _round(cfg, run_dir, round_index, pool, selector, history, index)
 
 
-def _round(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artifact | None,
+def _round(cfg: RunConfig, run_dir: str, round_index: int, pool: Artifact, selector: Artifact | None,
            history: list[float], index: Optional[str]) -> dict[str, Any]:
     logger = get_run_logger()
-    rd = Path(run_dir) / f"round-{k:03d}"
+    rd = Path(run_dir) / f"round-{round_index:03d}"
     stages: dict[str, dict] = {}
 
     def note(name: str, artifact: Artifact, cached: bool) -> Artifact:
         stages[name] = _stage_record(artifact, cached)
-        logger.info(f"round {k} {name}: {'cached' if cached else f'{artifact.seconds:.1f} s'} {artifact.info}"
+        logger.info(f"round {round_index} {name}: {'cached' if cached else f'{artifact.seconds:.1f} s'} {artifact.info}"
                     + (f" (copied from {artifact.reused_from})" if artifact.reused_from else ""))
         return artifact
 
     policy = note("train-policy", *_result(run_stage(
-        "train-policy", cfg, rd / "policy", label=f"train-policy r{k}", params={"round": k},
+        "train-policy", cfg, rd / "policy", label=f"train-policy r{round_index}", params={"round": round_index},
         inputs={"pool": pool}, index=index)))
-    evals = {m: run_stage("evaluate", cfg, rd / f"eval-{m}.json", label=f"evaluate-{m} r{k}",
-                          params={"model": m, "round": k}, inputs={"policy": policy}, index=index) for m in MODELS}
+    evals = {m: run_stage("evaluate", cfg, rd / f"eval-{m}.json", label=f"evaluate-{m} r{round_index}",
+                          params={"model": m, "round": round_index}, inputs={"policy": policy}, index=index)
+             for m in MODELS}
     views = {m: note(f"evaluate-{m}", *_result(f)).info for m, f in evals.items()}
     sr = {m: v["official"] for m, v in views.items()}
     sr_perturbed = {m: v["perturbed"] for m, v in views.items()} if "perturbed" in views["base"] else None
@@ -160,31 +161,31 @@ def _round(cfg: RunConfig, run_dir: str, k: int, pool: Artifact, selector: Artif
     per_task = per_task_of("official")
     per_task_perturbed = per_task_of("perturbed") if sr_perturbed else None
     history = [*history, sr["base"]]
-    stop = k >= cfg.rounds or saturated(history, cfg.patience)
+    stop = round_index >= cfg.rounds or saturated(history, cfg.patience)
     next_pool = None
     if not stop and not cfg.grow_pool:  # the control: the next round retrains the same pool
         next_pool = pool
     elif not stop:
         models = MODELS if cfg.maug else ("base",)
-        records = {m: run_stage("record", cfg, rd / f"rollouts-{m}.zarr", label=f"record-{m} r{k}",
-                                params={"model": m, "round": k}, inputs={"policy": policy}, index=index)
+        records = {m: run_stage("record", cfg, rd / f"rollouts-{m}.zarr", label=f"record-{m} r{round_index}",
+                                params={"model": m, "round": round_index}, inputs={"policy": policy}, index=index)
                    for m in models}
         recorded = {f"rollouts_{m}": note(f"record-{m}", *_result(f)) for m, f in records.items()}
         selected = note("select", *_result(run_stage(
-            "select", cfg, rd / "selected.zarr", label=f"select r{k}", params={"round": k},
+            "select", cfg, rd / "selected.zarr", label=f"select r{round_index}", params={"round": round_index},
             inputs={"selector": selector, **recorded}, index=index)))
         next_pool = note("merge-pool", *_result(run_stage(
-            "merge-pool", cfg, rd / "pool.zarr", label=f"merge-pool r{k}",
+            "merge-pool", cfg, rd / "pool.zarr", label=f"merge-pool r{round_index}",
             inputs={"pool": pool, "selected": selected}, index=index)))
-    say(f"round {k}: success rate base {sr['base']:.1%}  EMA {sr['ema']:.1%}"
+    say(f"round {round_index}: success rate base {sr['base']:.1%}  EMA {sr['ema']:.1%}"
           + ("" if sr_perturbed is None else
              f"  (official states + offsets: base {sr_perturbed['base']:.1%}  EMA {sr_perturbed['ema']:.1%})")
           + ("" if next_pool is None else f"  pool -> {next_pool.info.get('episodes')} episodes"))
-    return {"round": k, "success_rate": sr, "success_rate_perturbed": sr_perturbed, "per_task": per_task,
+    return {"round": round_index, "success_rate": sr, "success_rate_perturbed": sr_perturbed, "per_task": per_task,
             "per_task_perturbed": per_task_perturbed, "pool": next_pool, "stopped": stop, "stages": stages}
 
 
-@flow(name="seil-evolve", log_prints=True)
+@flow(name="seil-evolve", flow_run_name="evolve-{name}", log_prints=True)
 def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts", dask_address: Optional[str] = None,
            dask_local: int = 0) -> dict[str, Any]:
     """A whole SEIL run: expert demos, the selector, then rounds until the limit or saturation.
@@ -216,10 +217,10 @@ def _evolve(config: RunConfig, name: str, t0: float, run_dir: Path, index: Optio
 
     pool, history, rounds = demos, [], []
     with dask_cluster(dask_address, dask_local) as address:
-        for k in range(config.rounds + 1):
-            result = round_flow.with_options(flow_run_name=f"{name}-round-{k:03d}",
+        for round_index in range(config.rounds + 1):
+            result = round_flow.with_options(flow_run_name=f"{name}-round-{round_index:03d}",
                                              task_runner=round_task_runner(address))(
-                config, str(run_dir), k, pool, selector, history, index)
+                config, str(run_dir), round_index, pool, selector, history, index)
             rounds.append(result)
             history.append(result["success_rate"]["base"])
             if result["stopped"]:

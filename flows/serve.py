@@ -29,13 +29,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 @flow(name="seil-eval", log_prints=True)
 def eval_flow(policy: str, suite: str = "libero_object", ema: bool = False, tasks: Optional[list[int]] = None,
-              episodes: int = 50, perturb: float = 0.0, workers: int = 2, out: Optional[str] = None) -> dict:
+              episodes: int = 50, eaug_magnitude: float = 0.0, workers: int = 2, out: Optional[str] = None) -> dict:
     """Success rate of a checkpoint on a suite's official initial states (optionally E_aug-perturbed)."""
     from envs.eaug import EAug
     from seil_core.evaluate import evaluate, write_results
 
     result = evaluate(policy, suite, ema=ema, tasks=tasks, episodes=episodes,
-                      eaug=EAug(magnitude=perturb) if perturb > 0 else None, workers=workers)
+                      eaug=EAug(magnitude=eaug_magnitude) if eaug_magnitude > 0 else None, workers=workers)
     if out:
         write_results(result, out)
     print(f"{suite}: mean success rate {100 * result['mean_success_rate']:.1f}%")
@@ -47,7 +47,7 @@ def eval_flow(policy: str, suite: str = "libero_object", ema: bool = False, task
 def demos_flow(suite: str = "libero_object", shots: int = 1, out: str = "artifacts/demos/libero_object-1shot",
                tasks: Optional[list[int]] = None, obs: str = "state", workers: int = 2) -> dict:
     """N successful scripted-expert demos per task into a trajectory store."""
-    from envs.demos import generate_demos
+    from seil_core.demos import generate_demos
 
     store = generate_demos(suite, shots, out, tasks=tasks, obs=obs, workers=workers, overwrite=True,
                            progress=print)

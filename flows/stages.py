@@ -8,11 +8,11 @@ Prefect task (refreshing Prefect's cache when that artifact is not exactly what 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import ctypes
 import hashlib
 import json
 import shutil
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -22,6 +22,7 @@ from typing import Any, Callable
 from prefect import task
 from prefect.futures import PrefectFuture
 
+from flows import progress as _reporting
 from flows.caching import (Artifact, Kind, StageKeyPolicy, code_closure, code_hash, copy_artifact, find_reusable,
                            make_artifact, manifest_path, record_output, stage_key, valid_output, write_manifest)
 from seil_core.config import RunConfig
@@ -40,10 +41,11 @@ def demos_body(cfg: RunConfig, out: str) -> dict:
             raise ValueError(f"{cfg.demos}: no successful expert episodes for tasks {cfg.tasks or 'all'}")
         store = write_subset(src, indices, out)
     else:
-        from envs.demos import generate_demos
+        from seil_core.demos import generate_demos
 
         store = generate_demos(cfg.suite, cfg.shots, out, tasks=cfg.tasks, obs=cfg.obs,
-                               seed=cfg.seed, workers=cfg.workers, overwrite=True)
+                               seed=cfg.seed, workers=cfg.workers, overwrite=True,
+                               on_episode=_progress("expert episodes"))
     return {"episodes": len(store)}
 
 
@@ -51,8 +53,8 @@ def train_body(cfg: RunConfig, out: str, pool: Artifact, round: int) -> dict:
     from seil_core.train import train
 
     ckpt = train(pool.path, out, preset=cfg.preset, steps=cfg.train_steps, seed=cfg.seed + round,
-                 resume=True, progress=False, overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay},
-                 threads=None if cfg.workers > 2 else 1)
+                 resume=True, progress=_progress("steps") or False,
+                 overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay}, threads=None if cfg.workers > 2 else 1)
     return {"checkpoint": str(ckpt)}
 
 
@@ -65,7 +67,7 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
         episodes=cfg.rollouts_per_model, eaug=EAug(magnitude=cfg.eaug_magnitude) if cfg.eaug else None,
         round=round, workers=_side_by_side_workers(cfg) if cfg.maug else cfg.workers,
         seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
-        out=out, horizon=cfg.horizon, overwrite=True)
+        out=out, horizon=cfg.horizon, overwrite=True, progress=_progress("episodes"))
     metas = store.metas()
     return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
 
@@ -118,7 +120,8 @@ def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int
         views["perturbed"] = EAug(magnitude=cfg.eval_eaug_magnitude)
     result = {view: evaluate(_checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
                              episodes=cfg.eval_episodes, eaug=eaug, workers=_side_by_side_workers(cfg),
-                             seed=cfg.seed, horizon=cfg.horizon)
+                             seed=cfg.seed, horizon=cfg.horizon,
+                             progress=_progress("episodes", view if len(views) > 1 else ""))
               for view, eaug in views.items()}
     tmp = Path(out).with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=1))
@@ -138,6 +141,19 @@ def _side_by_side_workers(cfg: RunConfig) -> int:
     # Base and EMA stages run at the same time, each with its own worker processes (without M_aug
     # only the base model records, with all of them).
     return max(1, cfg.workers // 2)
+
+
+# The running stage's reporters (flows.progress.StageProgress), set by stage_task for its body.
+_PROGRESS: contextvars.ContextVar = contextvars.ContextVar("seil_stage_progress", default=None)
+
+
+def _progress(unit: str, what: str = ""):
+    """The progress hook of a core call in the running stage: done/total (and successes, or the
+    loss) on the terminal line, the stage task's progress artifact and its log (flows/progress.py);
+    None outside a stage task. Reached through a context variable, not an import, so the reporting
+    code is no part of any stage key: it changes what a user sees, never what a stage computes."""
+    stage = _PROGRESS.get()
+    return None if stage is None else stage.callback(unit, what)
 
 
 @dataclass(frozen=True)
@@ -202,9 +218,13 @@ def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict
     else:
         say(f"{label or stage_name}: started")
         _RUNNING[threading.get_ident()] = label or stage_name
+        reporters = _reporting.StageProgress(label or stage_name)
+        token = _PROGRESS.set(reporters)
         try:
             info = stage.body(cfg, out, **params, **inputs)
         finally:
+            _PROGRESS.reset(token)
+            reporters.close()
             _RUNNING.pop(threading.get_ident(), None)
         artifact = make_artifact(stage.kind, out, started, time.perf_counter() - t0, **info)
         say(f"{label or stage_name}: done in {artifact.seconds:.0f} s" + (f" {info}" if info else ""))
@@ -252,10 +272,11 @@ def interrupt_stages_on_exit():
 
 
 def say(message: str) -> None:
-    """A progress line on the console. Not `print`: inside a flow with log_prints that becomes an
-    INFO log record, which the CLI's WARNING log level (set to keep Prefect quiet) hides."""
-    sys.stdout.write(f"{time.strftime('%H:%M:%S')} {message}\n")
-    sys.stdout.flush()
+    """A line on the console (stdout, above a live progress line) and, inside a flow or task run, an
+    INFO record of the run's log: the Prefect UI's Logs tab shows what the terminal shows. Not
+    `print`: inside a flow with log_prints that becomes an INFO log record, which the CLI keeps off
+    the console (flows/cli.py prefect_env: the console handler logs WARNING and up)."""
+    _reporting.say(message)
 
 
 def _pending(out: Path) -> Path:

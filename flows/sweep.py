@@ -145,7 +145,14 @@ def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
     return True if summary.get("code") == stages_code() else None
 
 
-@flow(name="seil-sweep", log_prints=True)
+def _sweep_run_name() -> str:
+    """A sweep's flow run is named after the sweep (its config file's name), as `seil sweep` does."""
+    from prefect.runtime import flow_run
+
+    return f"sweep-{sweep_name(flow_run.parameters['config_path'])}"
+
+
+@flow(name="seil-sweep", flow_run_name=_sweep_run_name, log_prints=True)
 def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] = None,
           suites: Optional[list[str]] = None) -> dict[str, Any]:
     """Every run of the sweep at `config_path`, one after another (each stage already uses the
@@ -183,7 +190,7 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
             + (" (finished before by other stage code: resuming, only changed stages recompute)" if done is None else ""))
         t0 = time.time()
         try:
-            summary = evolve.with_options(flow_run_name=r.run)(r.config, name=r.run, root=root)
+            summary = evolve.with_options(flow_run_name=f"evolve-{r.run}")(r.config, name=r.run, root=root)
         except Exception as e:  # one broken run must not lose the sweep: it is reported, the rest go on
             logger.error(f"{r.run} failed: {type(e).__name__}: {e}")
             entry["status"] = f"failed: {type(e).__name__}: {e}"

@@ -23,12 +23,10 @@ from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from seil_core.errors import PolicyError
+
 EXPERT = "expert"  # `--policy expert`: the scripted expert as the actor
 _CACHE_SIZE = 4  # checkpoints a worker keeps loaded (base + EMA of two rounds)
-
-
-class PolicyError(ValueError):
-    """A policy that cannot run where it was asked to; the message names the file and both sides."""
 
 
 @runtime_checkable
@@ -117,11 +115,9 @@ def load_runner(path: str, ema: bool, mtime_ns: int):
         from seil_core.policy import load_policy
     except ImportError as e:
         raise PolicyError(f"{path}: cannot load policies: seil_core.policy is not available ({e})") from None
-    from seil_core.policy import PolicyError as LoadError
-
     try:
         runner = load_policy(path, ema=ema, device="cpu")
-    except LoadError as e:  # its message names the file and what is wrong with it
+    except PolicyError as e:  # its message names the file and what is wrong with it
         raise PolicyError(" ".join(str(e).split())) from None
     except Exception as e:
         raise PolicyError(f"{path}: not a loadable SEIL policy checkpoint ({type(e).__name__}: {e})") from None

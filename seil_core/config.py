@@ -12,6 +12,8 @@ from typing import Literal, Optional
 import pydantic
 import yaml
 
+from seil_core.errors import SeilError
+
 
 class RunConfig(pydantic.BaseModel):
     """A SEIL evolution: round 0 trains on the expert demos, rounds 1.. evolve the pool."""
@@ -107,7 +109,7 @@ def _load_yaml(path: Path, seen: tuple[Path, ...]) -> dict:
     return {**_load_yaml(path.parent / parent, (*seen, path.resolve())), **raw}
 
 
-class ConfigError(ValueError):
+class ConfigError(SeilError, ValueError):
     """A config that cannot be used; the message names the file, the field and the reason."""
 
 

@@ -28,16 +28,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from seil_core.errors import PolicyError
 from seil_core.normalize import Normalizer
 from seil_core.policy_config import PolicyConfig
 
 CHECKPOINT_FORMAT = "seil-policy"
 CHECKPOINT_VERSION = 1
 EXECUTIONS = ("aggregate", "chunk", "first")
-
-
-class PolicyError(Exception):
-    """A checkpoint, pool or observation does not fit the policy; the message names file, key or value."""
 
 
 # ---------------------------------------------------------------------------------------------- modules

@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from envs.demos import episode_data
 from envs.eaug import EAug
 from envs.workers import Job, Result, WorkerPool
 from seil_core.actors import EXPERT, ActorSpec, PolicyError, ResolvedPolicy, actor_for, resolve_policy
+from seil_core.demos import episode_data
 
 _ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never share E_aug offsets
 _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}

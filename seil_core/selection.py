@@ -19,13 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
+from seil_core.errors import SeilError
 from seil_core.store import TrajectoryStore, open_finished, write_subset
 
 DEFAULT_K = 15  # selected per task per round (paper)
 DEFAULT_SCHEME = "ascending"  # the paper's choice
 
 
-class SelectionError(Exception):
+class SelectionError(SeilError):
     """Bad selection input (unknown scheme, k < 1, unscored episodes); the message says what to do."""
 
 

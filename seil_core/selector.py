@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from seil_core.errors import SeilError
 from seil_core.store import TrajectoryStore, atomic_output, open_finished, write_subset
 
 FORMAT = "seil-selector"
@@ -34,7 +35,7 @@ _IMAGENET_MEAN = (0.485, 0.456, 0.406)  # normalisation torchvision's pretrained
 _IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
-class SelectorError(Exception):
+class SelectorError(SeilError):
     """A selector or its input is not what was expected; the message names the file and the value."""
 
 

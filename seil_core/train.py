@@ -23,7 +23,7 @@ import time
 import uuid
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -34,7 +34,7 @@ from seil_core.language import embed_instructions, minilm_available
 from seil_core.policy import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, BakuPolicy, PolicyError, checkpoint_config,
                               read_checkpoint)
 from seil_core.policy_config import PolicyConfig
-from seil_core.store import StoreError, TrajectoryStore, open_finished
+from seil_core.store import StoreDamage, StoreError, TrajectoryStore, open_finished
 
 LATEST = "checkpoint-latest.pt"
 
@@ -100,11 +100,15 @@ def _copy_atomic(src: Path, dst: Path) -> None:
 
 
 class _Progress:
-    """A rich progress bar with loss and samples/s, or nothing."""
+    """A rich progress bar with loss and samples/s, a callback `progress(step, total, loss)`, or
+    nothing."""
 
-    def __init__(self, enabled: bool, total: int, start: int, description: str):
-        self.enabled = enabled
-        if not enabled:
+    def __init__(self, enabled: bool | Callable[[int, int, float | None], None], total: int, start: int,
+                 description: str):
+        self.callback = enabled if callable(enabled) else None
+        self.total = total
+        self.enabled = bool(enabled) and self.callback is None
+        if not self.enabled:
             return
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -125,6 +129,8 @@ class _Progress:
             self.bar.__exit__(*exc)
 
     def update(self, step: int, loss: float | None = None, rate: float | None = None) -> None:
+        if self.callback is not None:
+            self.callback(step, self.total, loss)
         if self.enabled:
             fields = {}
             if loss is not None:
@@ -135,7 +141,7 @@ class _Progress:
 
 
 def train(pool_path: str | Path, out_dir: str | Path, *, preset: str = "cpu", steps: int | None = None,
-          seed: int = 0, resume: bool = True, progress: bool = True,
+          seed: int = 0, resume: bool = True, progress: bool | Callable[[int, int, float | None], None] = True,
           overrides: dict[str, Any] | None = None, threads: int | None = 1) -> Path:
     """Train the policy on the pool at `pool_path`; returns the final checkpoint in `out_dir`.
 
@@ -143,6 +149,8 @@ def train(pool_path: str | Path, out_dir: str | Path, *, preset: str = "cpu", st
     With `resume` and a checkpoint-latest.pt in `out_dir` of the same pool and config, training
     continues from it (a run already at `steps` returns at once); without `resume` it starts over,
     but never over a checkpoint of another pool or config (an error: pick another `out_dir`).
+    `progress`: True, a progress bar on stderr; a callable, called as progress(step, steps, loss)
+    every `log_every` steps and at the last (loss: the mean since the previous call); False, nothing.
     `threads`: torch intra-op threads while training (restored after); 1 by default because on the
     shared 2-core machine two threads under load were 20x slower a step (spin-waiting on a busy
     core), None keeps torch's setting (use it on a machine of your own)."""
@@ -169,6 +177,8 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
         raise PolicyError(f"{out}: exists and is not a folder; out_dir must be a folder for checkpoints")
     try:
         store = open_finished(pool_path)
+    except StoreDamage:  # a failure, not bad input: it stays what it is
+        raise
     except StoreError as e:
         raise PolicyError(str(e)) from None
     pool_id = _pool_identity(store)
@@ -199,6 +209,8 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
 
     try:
         data = PoolData(store, config)  # every byte checked against the pool's manifest as it is read
+    except StoreDamage:
+        raise
     except StoreError as e:
         raise PolicyError(str(e)) from None
     if data.skipped:

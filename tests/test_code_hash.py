@@ -21,7 +21,7 @@ from flows.stages import STAGES, Stage, stages_code
 
 # What the hand-kept lists named before the code part was derived: still all in.
 OLD_LISTS = {
-    "expert-demos": {"envs.demos", "envs.experts", "envs.libero_env", "envs.eaug"},
+    "expert-demos": {"seil_core.demos", "envs.experts", "envs.libero_env", "envs.eaug"},
     "train-policy": {"seil_core.train", "seil_core.policy", "seil_core.policy_config", "seil_core.ema",
                      "seil_core.normalize", "seil_core.dataset", "seil_core.language"},
     "record": {"seil_core.rollout", "seil_core.actors", "seil_core.policy", "envs.libero_env", "envs.eaug"},
@@ -60,16 +60,18 @@ def test_modules_are_derived_not_listed():
     assert "modules" not in {f.name for f in dataclasses.fields(Stage)}
     mods = {name: set(s.modules) for name, s in STAGES.items()}
     assert {"envs.eaug", "envs.workers", "envs.suites", "seil_core.evaluate"} <= mods["evaluate"]
-    # envs.demos is really imported: seil_core.rollout does `from envs.demos import episode_data`.
-    assert {"envs.workers", "envs.suites", "envs.demos", "seil_core.store"} <= mods["record"]
+    # seil_core.demos is really imported: seil_core.rollout does `from seil_core.demos import episode_data`.
+    assert {"envs.workers", "envs.suites", "seil_core.demos", "seil_core.store"} <= mods["record"]
     for name, old in OLD_LISTS.items():
         assert old <= mods[name], name
         assert all(m.partition(".")[0] in mods[name] for m in mods[name]), name  # parent packages
     assert "flows.stages" not in mods["evaluate"]           # only its body and helpers, below
-    assert code_closure(STAGES["evaluate"].body).parts == ("eval_body", "_checkpoint", "_side_by_side_workers",
-                                                           "round_sr")
-    assert code_closure(STAGES["train-policy"].body).parts == ("train_body",)
+    assert code_closure(STAGES["evaluate"].body).parts == ("eval_body", "_PROGRESS", "_checkpoint", "_progress",
+                                                           "_side_by_side_workers", "round_sr")
+    assert code_closure(STAGES["train-policy"].body).parts == ("train_body", "_PROGRESS", "_progress")
     assert "envs.eaug" not in mods["train-policy"]
+    for name in ("train-policy", "train-selector", "select", "merge-pool"):  # of envs/ only the error base
+        assert {m for m in mods[name] if m.partition(".")[0] == "envs"} == {"envs", "envs.errors"}, name
 
 
 def test_default_root_reads_the_files_python_imports():
@@ -92,7 +94,7 @@ def test_comment_in_a_module_changes_exactly_the_stages_that_import_it(tree):
     assert sets == {name: set(s.modules) for name, s in STAGES.items()}   # the copy is the tree
     base, base_keys = _hashes(tree), _keys(tree)
     union = set().union(*sets.values())
-    outside = {"flows.evolve", "flows.caching", "flows.sweep", "seil_core.cli", "envs.cli"}
+    outside = {"flows.evolve", "flows.caching", "flows.sweep", "flows.cli", "flows.progress"}
     assert not outside & union                               # modules no stage imports
     pairs_outside = 0
     for module in sorted(union | outside):

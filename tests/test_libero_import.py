@@ -5,7 +5,7 @@ import h5py
 import numpy as np
 import pytest
 
-from envs.libero_import import LiberoImportError, import_libero, spread_indices
+from seil_core.libero_import import LiberoImportError, import_libero, spread_indices
 from envs.suites import list_tasks
 from seil_core.store import TrajectoryStore
 

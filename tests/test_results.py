@@ -23,12 +23,28 @@ def test_committed_report_is_remade_from_the_records(folder: Path, tmp_path: Pat
             f"{folder / name} is not what `seil report {folder.relative_to(REPO)}` makes of the committed records")
 
 
+def _table_rows(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line.startswith("|") and not line.startswith("|---")]
+
+
+def _reported() -> set[str]:
+    return {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
+
+
 def test_readme_results_tables_come_from_committed_reports():
     readme = (REPO / "README.md").read_text()
     section = readme[readme.index("## Results at CPU scale"):]
     section = section[:section.index("\n## ", 1)]
-    rows = [line for line in section.splitlines() if line.startswith("|") and not line.startswith("|---")]
-    assert len(rows) > 10, "no result tables in the README's results section"
-    reported = {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
-    stray = [line for line in rows if line not in reported]
+    rows = _table_rows(section)
+    assert len(rows) >= 4, "no result table in the README's results section"
+    stray = [line for line in rows if line not in _reported()]
     assert not stray, f"README table lines found in no committed report.md: {stray}"
+
+
+def test_results_readme_tables_come_from_committed_reports():
+    """results/README.md: every table line that reports a success rate is a line of a committed
+    report (its other tables, such as the scale against the paper, quote no result)."""
+    rows = [line for line in _table_rows((REPO / "results" / "README.md").read_text()) if "(3)" in line or "(1)" in line]
+    assert len(rows) > 10, "no result tables in results/README.md"
+    stray = [line for line in rows if line not in _reported()]
+    assert not stray, f"results/README.md table lines found in no committed report.md: {stray}"

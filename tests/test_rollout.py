@@ -272,7 +272,7 @@ def test_policy_checked_against_suite_tasks_and_obs_mode(monkeypatch, tmp_path):
 def test_cli_rollout_writes_a_store(tmp_path):
     out = tmp_path / "cli.zarr"
     result = CliRunner().invoke(_app(), ["rollout", "--policy", "expert", "--suite", SUITE, "--tasks", "0",
-                                         "--episodes", "1", "--horizon", "3", "--perturb", "0.01",
+                                         "--episodes", "1", "--horizon", "3", "--eaug-magnitude", "0.01",
                                          "--round", "2", "--workers", "1", "--out", str(out)])
     assert result.exit_code == 0, result.output
     store = TrajectoryStore.open(out)

@@ -143,17 +143,18 @@ LEARN = dict(suite="libero_object", shots=3, tasks=[0, 4, 6, 7, 8], eaug=0.02, s
 
 @pytest.fixture(scope="module")
 def scripted_demos(request, tmp_path_factory) -> TrajectoryStore:
-    """Generated once per version of envs/ and kept in pytest's cache: the 15 episodes take 1-4 min
-    of simulation on 2 cores, the test itself well under a minute."""
+    """Generated once per version of envs/ and seil_core/demos.py and kept in pytest's cache: the 15
+    episodes take 1-4 min of simulation on 2 cores, the test itself well under a minute."""
     import hashlib
     from pathlib import Path
 
     import envs
-    from envs.demos import generate_demos
+    import seil_core.demos
     from envs.eaug import EAug
+    from seil_core.demos import generate_demos
 
     h = hashlib.sha256(json.dumps(LEARN, sort_keys=True).encode())
-    for f in sorted(Path(envs.__file__).parent.glob("*.py")):
+    for f in [*sorted(Path(envs.__file__).parent.glob("*.py")), Path(seil_core.demos.__file__)]:
         h.update(f.read_bytes())
     cache = getattr(request.config, "cache", None)
     folder = (cache.mkdir(f"seil-selector-demos-{h.hexdigest()[:16]}") if cache is not None

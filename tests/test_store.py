@@ -242,7 +242,7 @@ def test_torn_tail_is_trimmed_on_open(tmp_path, end):
 
 
 def test_interrupted_append_in_process_recovers(tmp_path, monkeypatch):
-    from seil_core import store as store_mod
+    from seil_core.store import trajectories as store_mod  # the module whose _append_rows the class calls
     s = filled(tmp_path / "a.zarr", n=2)
     real, calls = store_mod._append_rows, []
 

@@ -123,7 +123,7 @@ def test_every_consumer_refuses_a_damaged_store(damaged, command, tmp_path, othe
         pytest.skip(f"{command} does not read {key_type} data (a missing or truncated chunk is still refused)")
     out = tmp_path / "out"
     res = CliRunner().invoke(app, commands(store, str(out), other, selector)[command])
-    assert res.exit_code != 0, res.output
+    assert res.exit_code == 1, res.output  # a damaged store is a failure, not bad input
     assert "Traceback" not in res.output and "error: " in res.output, res.output
     text = " ".join(res.output.split())
     assert store in text and where in text and what in text, res.output

@@ -16,6 +16,7 @@ import numpy as np
 from envs.eaug import EAug
 from envs.suites import get_task, list_tasks
 from envs.workers import Job, Result, WorkerPool
+from seil_core.errors import SeilError
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,11 @@ def _failure(info: dict) -> str:
     return f"no success within {info.get('steps')} steps"
 
 
-class DemoError(RuntimeError):
-    """Not enough successful expert demos for a task; the message names the task and how many."""
+class DemoError(SeilError, RuntimeError):
+    """Not enough successful expert demos for a task (the message names the task and how many), or
+    an expert episode raised: a failed run, not bad input."""
+
+    exit_code = 1
 
 
 def generate_demos(
@@ -77,8 +81,12 @@ def generate_demos(
     max_init_states: int | None = None,
     overwrite: bool = False,
     progress: Callable[[str], None] | None = None,
+    on_episode: Callable[[int, int, bool], None] | None = None,
 ):
-    """Write `shots` successful expert demos per task of `suite` to the store at `out`."""
+    """Write `shots` successful expert demos per task of `suite` to the store at `out`.
+
+    `progress(message)`: a line per expert episode tried, after its wave; `on_episode(done, total,
+    success)`: as each episode finishes (done and total count every wave so far)."""
     from seil_core.store import Episode, EpisodeMeta, TrajectoryStore, atomic_output
 
     if shots < 1:
@@ -109,8 +117,12 @@ def generate_demos(
 
     with atomic_output(out) as tmp, WorkerPool(workers, expert_episode) as pool:
         store = TrajectoryStore.create(tmp, overwrite=True)
+        ran = 0  # expert episodes of the earlier waves
         while jobs := wave():
-            results: list[Result] = list(pool.map(jobs))
+            hook = None if on_episode is None else (
+                lambda done, total, r, ran=ran: on_episode(ran + done, ran + total, bool(r.ok and r.value["success"])))
+            results: list[Result] = list(pool.map(jobs, progress=hook))
+            ran += len(results)
             for r in sorted(results, key=lambda r: r.job_id):
                 task_index, init_state = r.job_id
                 spec = by_index[task_index]

@@ -1,7 +1,7 @@
 """Simulator throughput: raw MuJoCo vs our LIBERO env in each observation mode, reset cost, and
 1 vs 2 worker processes, all measured in one run on one task.
 
-    python bench/envs.py [--suite libero_object --task 0 --steps 200 --out bench.json]
+    python bench/simulator.py [--suite libero_object --task 0 --steps 200 --out bench.json]
 
 Ratios are against the raw simulator: env steps/s divided by (mj_step/s / substeps), substeps
 being the MuJoCo steps per 20 Hz control step (25 at LIBERO's 2 ms timestep). 1.0 would mean the

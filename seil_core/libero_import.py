@@ -28,12 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from envs.suites import SUITES, TaskSpec, list_tasks
+from seil_core.errors import SeilError
 
 PROPRIO_KEYS = ("joint_states", "gripper_states", "ee_states")
 CAMERA_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
 
 
-class LiberoImportError(ValueError):
+class LiberoImportError(SeilError, ValueError):
     """A LIBERO file that cannot be imported; the message names the file (and demo)."""
 
 

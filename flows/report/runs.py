@@ -1,0 +1,118 @@
+"""Reading finished runs back (`seil report`): a run folder or a sweep folder (sweep.json) as a
+`Sweep` of `Run`s, each with its summary or why it is missing; `ReportError` for input it cannot use."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from seil_core.errors import SeilError
+
+
+class ReportError(SeilError, ValueError):
+    """Input `seil report` cannot use; the message names the file and what was expected."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep: its place in the tables, its summary (None: not finished, failed, or a
+    summary of another setting) and, for a missing run, why (sweep.json's status, or the mismatch)."""
+    name: str
+    suite: str
+    shots: int
+    row: str
+    seed: int
+    folder: Path
+    summary: dict | None
+    why: str = ""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """Runs sorted by suite, shots, row (in the sweep's order) and seed; `rows` in the sweep's order."""
+    name: str
+    rows: list[str]
+    runs: list[Run]
+
+    @property
+    def finished(self) -> list[Run]:
+        return [r for r in self.runs if r.summary is not None]
+
+    @property
+    def missing(self) -> list[Run]:
+        return [r for r in self.runs if r.summary is None]
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ReportError(f"{path}: not readable as JSON ({e})") from e
+
+
+def load(folder: Path) -> Sweep:
+    """A sweep folder (sweep.json) or a run folder (summary.json: a sweep of that one run, row "run")."""
+    if (folder / "sweep.json").is_file():
+        return _load_sweep(folder)
+    if (folder / "summary.json").is_file():
+        return _load_run(folder)
+    found = "no such folder" if not folder.is_dir() else "no sweep.json or summary.json in it"
+    raise ReportError(f"{folder}: {found}; expected a sweep folder (ROOT/sweeps/NAME with sweep.json) "
+                      "or a finished run folder (ROOT/runs/NAME with summary.json)")
+
+
+def _load_run(folder: Path) -> Sweep:
+    path = folder / "summary.json"
+    summary = _read_json(path)
+    try:
+        cfg = summary["config"]
+        run = Run(summary["name"], cfg["suite"], int(cfg["shots"]), "run", int(cfg["seed"]), folder, summary)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ReportError(f"{path}: no usable name, config.suite, config.shots, config.seed ({e!r})") from e
+    return Sweep(run.name, ["run"], [run])
+
+
+def _load_sweep(folder: Path) -> Sweep:
+    path = folder / "sweep.json"
+    spec = _read_json(path)
+    try:
+        rows = [str(r) for r in spec["rows"]]
+        runs = [_sweep_run(folder, entry) for entry in spec["runs"]]
+        name = spec["name"]
+    except (KeyError, TypeError, ValueError) as e:
+        raise ReportError(f"{path}: expected name, rows and runs of {{run, run_dir, suite, shots, row, seed}} "
+                          f"({e!r})") from e
+    strays = sorted({r.row for r in runs} - set(rows))
+    if strays or not rows:
+        raise ReportError(f"{path}: runs of rows {strays or '[]'} that are not in its rows {rows}; "
+                          "expected every run's row among the rows")
+    order = {row: i for i, row in enumerate(rows)}
+    runs.sort(key=lambda r: (r.suite, r.shots, order[r.row], r.seed, r.name))
+    return Sweep(name, rows, runs)
+
+
+def _sweep_run(sweep_folder: Path, entry: dict) -> Run:
+    """A sweep.json entry with its summary; a summary of another suite, shots or seed (a folder
+    reused by a different sweep) counts as missing rather than lending its numbers to this cell."""
+    run = Run(entry["run"], entry["suite"], int(entry["shots"]), entry["row"], int(entry["seed"]),
+              _run_folder(sweep_folder, entry), None, entry.get("status", ""))
+    path = run.folder / "summary.json"
+    if not path.is_file():
+        return run
+    summary = _read_json(path)
+    cfg = summary.get("config", {})
+    found = (cfg.get("suite"), cfg.get("shots"), cfg.get("seed"))
+    if found != (run.suite, run.shots, run.seed):
+        return replace(run, why=f"its summary.json is of suite {found[0]}, {found[1]} shots, seed {found[2]}")
+    return replace(run, summary=summary, why="")
+
+
+def _run_folder(sweep_folder: Path, entry: dict) -> Path:
+    """The run's folder: `run_dir` as sweep.json has it or, where that holds no summary (a relative
+    path read from another working directory, an artifact root copied elsewhere), the run's place in
+    the artifact layout beside the sweep, ROOT/runs/RUN. A run with neither is missing."""
+    written = Path(entry["run_dir"])
+    for folder in (written, sweep_folder.parent.parent / "runs" / entry["run"]):
+        if (folder / "summary.json").is_file():
+            return folder
+    return written
