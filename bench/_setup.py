@@ -7,6 +7,7 @@ processes, which re-run the script's imports with this sys.path, find this modul
 also keeps MuJoCo/torch to one thread per process (simulation runs in worker processes) and sets
 the headless renderer, unless the caller set them.
 """
+
 import os
 import sys
 

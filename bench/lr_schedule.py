@@ -10,9 +10,8 @@ Measured (issue 7; run made at a constant 1e-3, libero_object 2 shots seed 1, wh
 model fell 85% -> 50% on 20 episodes while its EMA copy held 85%): 50 official episodes, base model,
 constant 44.0%, cosine 66-68%. Prints one line per checkpoint and model; --out keeps the JSON.
 """
-from __future__ import annotations
 
-import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
+from __future__ import annotations
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -20,6 +19,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import yaml  # noqa: E402
 
 from seil_core.evaluate import evaluate  # noqa: E402
@@ -44,20 +44,43 @@ def main() -> None:
     other = "cosine" if schedule == "constant" else "constant"
     out = args.out / args.run_dir.name
     t0 = time.time()
-    retrained = train(args.run_dir / "round-000" / "pool.zarr", out / other, preset=cfg["preset"], steps=steps,
-                      seed=cfg["seed"] + 1, resume=True, progress=True, threads=1,
-                      overrides={"obs_mode": cfg["obs"], "ema_decay": cfg["ema_decay"], "lr_schedule": other})
+    retrained = train(
+        args.run_dir / "round-000" / "pool.zarr",
+        out / other,
+        preset=cfg["preset"],
+        steps=steps,
+        seed=cfg["seed"] + 1,
+        resume=True,
+        progress=True,
+        threads=1,
+        overrides={"obs_mode": cfg["obs"], "ema_decay": cfg["ema_decay"], "lr_schedule": other},
+    )
     print(f"retrained with {other} lr in {time.time() - t0:.0f} s: {retrained}", flush=True)
     results = {}
     for name, ckpt in [(schedule, own), (other, retrained)]:
         for model in args.models:
             t0 = time.time()
-            r = evaluate(ckpt, cfg["suite"], ema=model == "ema", tasks=cfg["tasks"], episodes=args.episodes,
-                         workers=args.workers, seed=cfg["seed"], horizon=cfg["horizon"])
-            results[f"{name} {model}"] = {"success_rate": r["mean_success_rate"],
-                                          "per_task": [t["success_rate"] for t in r["tasks"]], "checkpoint": str(ckpt)}
-            print(f"{name:>8} lr, {model}: SR {100 * r['mean_success_rate']:.1f}% over {sum(t['episodes'] for t in r['tasks'])} episodes "
-                  f"({time.time() - t0:.0f} s)", flush=True)
+            r = evaluate(
+                ckpt,
+                cfg["suite"],
+                ema=model == "ema",
+                tasks=cfg["tasks"],
+                episodes=args.episodes,
+                workers=args.workers,
+                seed=cfg["seed"],
+                horizon=cfg["horizon"],
+            )
+            results[f"{name} {model}"] = {
+                "success_rate": r["mean_success_rate"],
+                "per_task": [t["success_rate"] for t in r["tasks"]],
+                "checkpoint": str(ckpt),
+            }
+            print(
+                f"{name:>8} lr, {model}: SR {100 * r['mean_success_rate']:.1f}% over "
+                f"{sum(t['episodes'] for t in r['tasks'])} episodes "
+                f"({time.time() - t0:.0f} s)",
+                flush=True,
+            )
             out.mkdir(parents=True, exist_ok=True)
             (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
 

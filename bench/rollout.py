@@ -13,9 +13,8 @@ simulate the same trajectory; steps/s count resets in both. Pool: the same polic
 WorkerPool(1) and WorkerPool(2), timed after a warm-up map that builds the envs and loads the policy.
 The machine is shared: the load average is printed beside the figures.
 """
-from __future__ import annotations
 
-import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
+from __future__ import annotations
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -24,6 +23,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import numpy as np  # noqa: E402
 
 SUITE = "libero_object"
@@ -70,13 +70,19 @@ def overhead(ckpt: str, episodes: int, length: int) -> dict:
         steps += len(actions)
     env.close()
     policy_rate, bare_rate = steps / t_policy, steps / t_bare
-    return {"steps": steps, "episodes": episodes, "bare_steps_per_s": bare_rate,
-            "policy_steps_per_s": policy_rate, "overhead": 1 - policy_rate / bare_rate,
-            # CPU time is what the process itself used: less sensitive to other load on the machine
-            "bare_steps_per_cpu_s": steps / c_bare, "policy_steps_per_cpu_s": steps / c_policy,
-            "cpu_overhead": 1 - c_bare / c_policy,
-            "act_ms_per_step": 1000 * t_act / steps,
-            "other_ms_per_step": 1000 * (t_policy - t_bare - t_act) / steps}
+    return {
+        "steps": steps,
+        "episodes": episodes,
+        "bare_steps_per_s": bare_rate,
+        "policy_steps_per_s": policy_rate,
+        "overhead": 1 - policy_rate / bare_rate,
+        # CPU time is what the process itself used: less sensitive to other load on the machine
+        "bare_steps_per_cpu_s": steps / c_bare,
+        "policy_steps_per_cpu_s": steps / c_policy,
+        "cpu_overhead": 1 - c_bare / c_policy,
+        "act_ms_per_step": 1000 * t_act / steps,
+        "other_ms_per_step": 1000 * (t_policy - t_bare - t_act) / steps,
+    }
 
 
 def pool_speedup(ckpt: str, episodes: int, length: int) -> dict:
@@ -100,9 +106,15 @@ def pool_speedup(ckpt: str, episodes: int, length: int) -> dict:
             cpu[n] = steps / sum(v["cpu_seconds"] for v in values)
     # wall-clock speedup needs two idle cores; steps per worker CPU-second shows whether two
     # workers slow each other down (memory, caches) when they do get a core each
-    return {"episodes": episodes, "one_worker_steps_per_s": out[1], "two_workers_steps_per_s": out[2],
-            "speedup": out[2] / out[1], "one_worker_steps_per_cpu_s": cpu[1],
-            "two_workers_steps_per_cpu_s": cpu[2], "cpu_speedup_bound": 2 * cpu[2] / cpu[1]}
+    return {
+        "episodes": episodes,
+        "one_worker_steps_per_s": out[1],
+        "two_workers_steps_per_s": out[2],
+        "speedup": out[2] / out[1],
+        "one_worker_steps_per_cpu_s": cpu[1],
+        "two_workers_steps_per_cpu_s": cpu[2],
+        "cpu_speedup_bound": 2 * cpu[2] / cpu[1],
+    }
 
 
 def main(argv=None) -> dict:
@@ -124,22 +136,40 @@ def main(argv=None) -> dict:
         print(f"overhead done: {o}", flush=True)
         p = pool_speedup(ckpt, args.pool_episodes, args.length // 2)
         load1 = os.getloadavg()[0]
-    result = {"suite": SUITE, "obs_mode": "state", "policy": "cpu preset PolicyRunner" if not args.ckpt else ckpt,
-              "length": args.length, "overhead": o, "pool": p, "loadavg": [load0, load1], "cpus": os.cpu_count()}
-    print(f"\n{SUITE}, state observations, {args.length}-step episodes; load average "
-          f"{load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores\n")
+    result = {
+        "suite": SUITE,
+        "obs_mode": "state",
+        "policy": "cpu preset PolicyRunner" if not args.ckpt else ckpt,
+        "length": args.length,
+        "overhead": o,
+        "pool": p,
+        "loadavg": [load0, load1],
+        "cpus": os.cpu_count(),
+    }
+    print(
+        f"\n{SUITE}, state observations, {args.length}-step episodes; load average "
+        f"{load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores\n"
+    )
     print("| measurement | env steps/s (wall) | env steps per CPU-second | note |")
     print("|---|---|---|---|")
-    print(f"| bare env (same actions) | {o['bare_steps_per_s']:.1f} | {o['bare_steps_per_cpu_s']:.1f} | "
-          f"{o['steps']} steps incl. resets |")
-    print(f"| policy + recording | {o['policy_steps_per_s']:.1f} | {o['policy_steps_per_cpu_s']:.1f} | overhead "
-          f"{100 * o['overhead']:.1f}% wall, {100 * o['cpu_overhead']:.1f}% CPU (target < 15%); act "
-          f"{o['act_ms_per_step']:.2f} ms/step, other {o['other_ms_per_step']:.2f} ms/step |")
-    print(f"| 1 worker, policy in loop | {p['one_worker_steps_per_s']:.1f} | {p['one_worker_steps_per_cpu_s']:.1f} "
-          f"| {p['episodes']} episodes |")
-    print(f"| 2 workers, policy in loop | {p['two_workers_steps_per_s']:.1f} | "
-          f"{p['two_workers_steps_per_cpu_s']:.1f} per worker | {p['speedup']:.2f}x one wall (target >= 1.8x); "
-          f"{p['cpu_speedup_bound']:.2f}x on two free cores (from CPU time) |")
+    print(
+        f"| bare env (same actions) | {o['bare_steps_per_s']:.1f} | {o['bare_steps_per_cpu_s']:.1f} | "
+        f"{o['steps']} steps incl. resets |"
+    )
+    print(
+        f"| policy + recording | {o['policy_steps_per_s']:.1f} | {o['policy_steps_per_cpu_s']:.1f} | overhead "
+        f"{100 * o['overhead']:.1f}% wall, {100 * o['cpu_overhead']:.1f}% CPU (target < 15%); act "
+        f"{o['act_ms_per_step']:.2f} ms/step, other {o['other_ms_per_step']:.2f} ms/step |"
+    )
+    print(
+        f"| 1 worker, policy in loop | {p['one_worker_steps_per_s']:.1f} | {p['one_worker_steps_per_cpu_s']:.1f} "
+        f"| {p['episodes']} episodes |"
+    )
+    print(
+        f"| 2 workers, policy in loop | {p['two_workers_steps_per_s']:.1f} | "
+        f"{p['two_workers_steps_per_cpu_s']:.1f} per worker | {p['speedup']:.2f}x one wall (target >= 1.8x); "
+        f"{p['cpu_speedup_bound']:.2f}x on two free cores (from CPU time) |"
+    )
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     return result

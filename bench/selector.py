@@ -10,6 +10,7 @@ are kept in --json and skipped when the script is run again. Prints a markdown t
 
     .venv/bin/python bench/selector.py --work /tmp/seil_bench/selector > selector.md
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,8 +26,9 @@ def _generate(path: Path, shots: int, workers: int) -> None:
     from seil_core.demos import generate_demos
 
     t0 = time.perf_counter()
-    generate_demos("libero_object", shots, path, workers=workers,
-                   progress=lambda m: print(m, file=sys.stderr, flush=True))
+    generate_demos(
+        "libero_object", shots, path, workers=workers, progress=lambda m: print(m, file=sys.stderr, flush=True)
+    )
     print(f"generated {path} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
 
@@ -95,19 +97,38 @@ def main() -> None:
                 config = SelectorConfig(variant=variant, epochs=args.epochs, image_size=args.image_size, seed=seed)
                 out = train_selector(subset, work / f"sel_{variant}_{n}shot_s{seed}", config, val_path=val_path)
                 d = describe(out)
-                results.append({"variant": variant, "shots": n, "seed": seed, "epochs": args.epochs,
-                                "image_size": args.image_size, "train_seconds": d["train_seconds"],
-                                "train_accuracy": d["train_accuracy"], "val_accuracy": d["val_accuracy"],
-                                "val_episodes": d["val_episodes"], "threads": args.threads,
-                                "val2_accuracy": accuracy(out, args.val) if args.val else None,
-                                "val2": str(args.val) if args.val else None})
+                results.append(
+                    {
+                        "variant": variant,
+                        "shots": n,
+                        "seed": seed,
+                        "epochs": args.epochs,
+                        "image_size": args.image_size,
+                        "train_seconds": d["train_seconds"],
+                        "train_accuracy": d["train_accuracy"],
+                        "val_accuracy": d["val_accuracy"],
+                        "val_episodes": d["val_episodes"],
+                        "threads": args.threads,
+                        "val2_accuracy": accuracy(out, args.val) if args.val else None,
+                        "val2": str(args.val) if args.val else None,
+                    }
+                )
                 out_json.write_text(json.dumps(results, indent=2))
-                print(f"{variant} {n}-shot seed {seed}: val {100 * d['val_accuracy']:.1f}% "
-                      f"train {100 * d['train_accuracy']:.1f}% in {d['train_seconds']:.0f} s", file=sys.stderr, flush=True)
+                print(
+                    f"{variant} {n}-shot seed {seed}: val {100 * d['val_accuracy']:.1f}% "
+                    f"train {100 * d['train_accuracy']:.1f}% in {d['train_seconds']:.0f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     def cell(variant: str, n: int, what: str) -> list[float]:
-        return [r[what] for r in results if (r["variant"], r["shots"], r["epochs"], r["image_size"]) ==
-                (variant, n, args.epochs, args.image_size) and r["seed"] in seeds and r.get(what) is not None]
+        return [
+            r[what]
+            for r in results
+            if (r["variant"], r["shots"], r["epochs"], r["image_size"]) == (variant, n, args.epochs, args.image_size)
+            and r["seed"] in seeds
+            and r.get(what) is not None
+        ]
 
     def pct(values: list[float]) -> str:
         if not values:
@@ -116,10 +137,12 @@ def main() -> None:
         return f"{100 * sum(values) / len(values):.1f}{spread}"
 
     lengths = [m.length for m in demos.metas()]
-    print(f"Selector validation accuracy on libero_object: {len(TrajectoryStore.open(val_path))} held-out scripted "
-          f"demos (official initial states {val_states}, unused in training); {args.epochs} epochs, "
-          f"{args.image_size} px, seeds {seeds}, {args.threads} CPU thread(s); demos {min(lengths)}-{max(lengths)} "
-          f"steps.{f' Second validation set: {args.val}.' if args.val else ''}\n")
+    print(
+        f"Selector validation accuracy on libero_object: {len(TrajectoryStore.open(val_path))} held-out scripted "
+        f"demos (official initial states {val_states}, unused in training); {args.epochs} epochs, "
+        f"{args.image_size} px, seeds {seeds}, {args.threads} CPU thread(s); demos {min(lengths)}-{max(lengths)} "
+        f"steps.{f' Second validation set: {args.val}.' if args.val else ''}\n"
+    )
     extra = f"| {args.val.name} % " if args.val else ""
     print(f"| variant | shots | val acc % (ours) {extra}| paper % | train acc % | train time s |")
     print("|---|---|---|---|---|---|" + ("---|" if args.val else ""))
@@ -129,8 +152,10 @@ def main() -> None:
                 continue
             sec = cell(variant, n, "train_seconds")
             second = f" | {pct(cell(variant, n, 'val2_accuracy'))}" if args.val else ""
-            print(f"| {variant} | {n} | {pct(cell(variant, n, 'val_accuracy'))}{second} | {PAPER[variant][n]} | "
-                  f"{pct(cell(variant, n, 'train_accuracy'))} | {sum(sec) / len(sec):.0f} |")
+            print(
+                f"| {variant} | {n} | {pct(cell(variant, n, 'val_accuracy'))}{second} | {PAPER[variant][n]} | "
+                f"{pct(cell(variant, n, 'train_accuracy'))} | {sum(sec) / len(sec):.0f} |"
+            )
 
 
 if __name__ == "__main__":

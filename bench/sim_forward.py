@@ -20,9 +20,8 @@ steps both episodes ran. One process, OMP_NUM_THREADS=1; the
 two variants alternate episode by episode, so load changes hit both alike. A candidate for
 envs/libero_env.py (a stage-key module: landing it changes every stage key).
 """
-from __future__ import annotations
 
-import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
+from __future__ import annotations
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -32,6 +31,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
 
+import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -126,17 +126,28 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--suite", nargs="+", default=["libero_object", "libero_spatial"])
     p.add_argument("--tasks", nargs="*", type=int, default=None, help="task indices (default: all)")
     p.add_argument("--init-states", type=int, default=2, help="the first N official initial states")
-    p.add_argument("--profile", type=int, default=300, metavar="STEPS",
-                   help="first profile STEPS random-action steps of each suite's task 0 (0: skip)")
+    p.add_argument(
+        "--profile",
+        type=int,
+        default=300,
+        metavar="STEPS",
+        help="first profile STEPS random-action steps of each suite's task 0 (0: skip)",
+    )
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
-    command = "python bench/sim_forward.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    command = "python bench/sim_forward.py " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
+    )
     result = {"command": command, "load_avg_start": os.getloadavg()[0], "suites": {}, "profile": {}}
     for suite in args.suite if args.profile else []:
         prof = result["profile"][suite] = profile(suite, args.profile)
-        print(f"profile, {suite} task 0, {args.profile} steps: " + ", ".join(
-            f"{k} {v['calls']} calls {v['s']:.2f} s" for k, v in prof.items() if isinstance(v, dict))
-            + f", all {prof['total_s']:.2f} s", file=sys.stderr, flush=True)
+        print(
+            f"profile, {suite} task 0, {args.profile} steps: "
+            + ", ".join(f"{k} {v['calls']} calls {v['s']:.2f} s" for k, v in prof.items() if isinstance(v, dict))
+            + f", all {prof['total_s']:.2f} s",
+            file=sys.stderr,
+            flush=True,
+        )
     for suite in args.suite:
         tasks = [t for t in list_tasks(suite) if args.tasks is None or t.index in args.tasks]
         rows = []
@@ -148,13 +159,25 @@ def main(argv: list[str] | None = None) -> dict:
                     n = min(len(full["states"]), len(light["states"]))
                     qpos = slice(1, 1 + env._model.nq)  # [time, qpos, qvel]: positions only
                     diff = float(np.abs(full["states"][:n, qpos] - light["states"][:n, qpos]).max()) if n else 0.0
-                    rows.append({"task": t.index, "init_state": i, "diff_max": diff,
-                                 **{f"{k}_{name}": v[k] for name, v in (("full", full), ("light", light))
-                                    for k in ("success", "steps", "wall_s")}})
-                    print(f"{suite} task {t.index} init {i}: success {full['success']}/{light['success']}, "
-                          f"steps {full['steps']}/{light['steps']}, max |qpos diff| {diff:.1e}, "
-                          f"{full['steps'] / full['wall_s']:.1f} / {light['steps'] / light['wall_s']:.1f} steps/s",
-                          file=sys.stderr, flush=True)
+                    rows.append(
+                        {
+                            "task": t.index,
+                            "init_state": i,
+                            "diff_max": diff,
+                            **{
+                                f"{k}_{name}": v[k]
+                                for name, v in (("full", full), ("light", light))
+                                for k in ("success", "steps", "wall_s")
+                            },
+                        }
+                    )
+                    print(
+                        f"{suite} task {t.index} init {i}: success {full['success']}/{light['success']}, "
+                        f"steps {full['steps']}/{light['steps']}, max |qpos diff| {diff:.1e}, "
+                        f"{full['steps'] / full['wall_s']:.1f} / {light['steps'] / light['wall_s']:.1f} steps/s",
+                        file=sys.stderr,
+                        flush=True,
+                    )
             finally:
                 env.close()
         steps = {k: sum(r[f"steps_{k}"] for r in rows) for k in ("full", "light")}
@@ -166,17 +189,23 @@ def main(argv: list[str] | None = None) -> dict:
             "same_outcome": sum(r["success_full"] == r["success_light"] for r in rows),
             "same_length": sum(r["steps_full"] == r["steps_light"] for r in rows),
             "diff_max": max((r["diff_max"] for r in rows), default=0.0),
-            "steps_per_s_full": steps["full"] / wall["full"], "steps_per_s_light": steps["light"] / wall["light"],
+            "steps_per_s_full": steps["full"] / wall["full"],
+            "steps_per_s_light": steps["light"] / wall["light"],
             "speedup": (steps["light"] / wall["light"]) / (steps["full"] / wall["full"]),
-            "episodes_detail": rows}
+            "episodes_detail": rows,
+        }
     result["load_avg_end"] = os.getloadavg()[0]
     print(f"`{command}` (load {result['load_avg_start']:.1f} -> {result['load_avg_end']:.1f})\n")
-    print("| suite | episodes | success full / light | same outcome | same length | max qpos diff "
-          "| steps/s full | steps/s light | speedup |\n|---|---|---|---|---|---|---|---|---|")
+    print(
+        "| suite | episodes | success full / light | same outcome | same length | max qpos diff "
+        "| steps/s full | steps/s light | speedup |\n|---|---|---|---|---|---|---|---|---|"
+    )
     for suite, s in result["suites"].items():
-        print(f"| {suite} | {s['episodes']} | {s['successes_full']} / {s['successes_light']} | {s['same_outcome']} "
-              f"| {s['same_length']} | {s['diff_max']:.1e} | {s['steps_per_s_full']:.1f} "
-              f"| {s['steps_per_s_light']:.1f} | {s['speedup']:.2f}x |")
+        print(
+            f"| {suite} | {s['episodes']} | {s['successes_full']} / {s['successes_light']} | {s['same_outcome']} "
+            f"| {s['same_length']} | {s['diff_max']:.1e} | {s['steps_per_s_full']:.1f} "
+            f"| {s['steps_per_s_light']:.1f} | {s['speedup']:.2f}x |"
+        )
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         with open(args.out, "w") as f:

@@ -8,15 +8,15 @@ being the MuJoCo steps per 20 Hz control step (25 at LIBERO's 2 ms timestep). 1.
 env costs nothing beyond physics; the rest is robosuite's controller, LIBERO's predicates, our
 observations and rendering.
 """
-from __future__ import annotations
 
-import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
+from __future__ import annotations
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import time  # noqa: E402
 
+import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import numpy as np  # noqa: E402
 
 
@@ -38,7 +38,7 @@ def raw_mj_steps_per_s(env, n: int) -> float:
     env.reset(0)
     state = env.get_state()
     nq = env._model.nq
-    data.time, data.qpos[:], data.qvel[:] = state[0], state[1:1 + nq], state[1 + nq:]
+    data.time, data.qpos[:], data.qvel[:] = state[0], state[1 : 1 + nq], state[1 + nq :]
     data.ctrl[:] = env._data.ctrl  # gravity-compensating torques of a holding arm
     mujoco.mj_forward(env._model, data)
     t0 = time.perf_counter()
@@ -114,12 +114,14 @@ def main(argv=None) -> dict:
 
     measure("raw mujoco mj_step", "mj_step/s", lambda: raw_mj_steps_per_s(env, 10 * n_raw), False)
     measure("env `state`", "steps/s", lambda: env_steps_per_s(env, args.steps))
-    measure("reset (official init state + 5 settle steps)", "s",
-            lambda: reset_seconds(env, args.resets), False)
-    measure("reset with E_aug 3 cm, new init states", "s",
-            lambda: reset_seconds(env, args.resets, EAug()), False)
-    measure("reset with E_aug 3 cm, init states seen before (reference settle cached)", "s",
-            lambda: reset_seconds(env, args.resets, EAug()), False)
+    measure("reset (official init state + 5 settle steps)", "s", lambda: reset_seconds(env, args.resets), False)
+    measure("reset with E_aug 3 cm, new init states", "s", lambda: reset_seconds(env, args.resets, EAug()), False)
+    measure(
+        "reset with E_aug 3 cm, init states seen before (reference settle cached)",
+        "s",
+        lambda: reset_seconds(env, args.resets, EAug()),
+        False,
+    )
 
     def first_frame_seconds():
         env.reset(0)
@@ -127,26 +129,33 @@ def main(argv=None) -> dict:
         env.first_frame(128)
         return time.perf_counter() - t0
 
-    measure("first_frame(128) in `state` mode, first call (builds the GL context)", "s",
-            first_frame_seconds, False)
+    measure("first_frame(128) in `state` mode, first call (builds the GL context)", "s", first_frame_seconds, False)
     measure("first_frame(128) in `state` mode, later calls", "s", first_frame_seconds, False)
     for antialias in (True, False):
         cam = make(args.suite, args.task, obs="rgb", image_size=128, antialias=antialias)
         cam.reset(0)  # builds the renderer
         label = "env `rgb` 128 px, 2 cameras" + ("" if antialias else ", anti-aliasing off")
-        measure(label, "steps/s", lambda: env_steps_per_s(cam, max(30, args.steps // 5)))
+        measure(label, "steps/s", lambda: env_steps_per_s(cam, max(30, args.steps // 5)))  # noqa: B023 (called here)
         cam.close()
-    one = measure("1 worker process, `state`, episodes incl. resets", "steps/s",
-                  lambda: workers_steps_per_s(args.suite, args.task, 1, args.episodes, args.length))
-    two = measure("2 worker processes, `state`, episodes incl. resets (total)", "steps/s",
-                  lambda: workers_steps_per_s(args.suite, args.task, 2, args.episodes, args.length))
+    one = measure(
+        "1 worker process, `state`, episodes incl. resets",
+        "steps/s",
+        lambda: workers_steps_per_s(args.suite, args.task, 1, args.episodes, args.length),
+    )
+    two = measure(
+        "2 worker processes, `state`, episodes incl. resets (total)",
+        "steps/s",
+        lambda: workers_steps_per_s(args.suite, args.task, 2, args.episodes, args.length),
+    )
     env.close()
 
     load = os.getloadavg()
-    print(f"\n{args.suite} task {args.task}; {substeps} MuJoCo substeps per env step; ratio = env "
-          f"steps/s / (mj_step/s / {substeps}), mj_step/s measured around each row on the same "
-          f"model (single process: 1.0 = physics only; 2 workers could reach 2x one worker's). "
-          f"{os.cpu_count()} cores, load average {load[0]:.1f} at the end.\n")
+    print(
+        f"\n{args.suite} task {args.task}; {substeps} MuJoCo substeps per env step; ratio = env "
+        f"steps/s / (mj_step/s / {substeps}), mj_step/s measured around each row on the same "
+        f"model (single process: 1.0 = physics only; 2 workers could reach 2x one worker's). "
+        f"{os.cpu_count()} cores, load average {load[0]:.1f} at the end.\n"
+    )
     print("| measurement | value | unit | raw mj_step/s around it | ratio to raw sim |")
     print("|---|---|---|---|---|")
     figures = {}
@@ -155,8 +164,15 @@ def main(argv=None) -> dict:
         print(f"| {what} | {value:.3g} | {unit} | {raw:.0f} | {'' if ratio is None else f'{ratio:.3f}'} |")
         figures[what] = {"value": value, "unit": unit, "raw_mj_step_per_s": raw, "ratio_to_raw_sim": ratio}
     print(f"\n2 workers / 1 worker: {two / one:.2f}x")
-    out = {"suite": args.suite, "task": args.task, "substeps": substeps, "figures": figures,
-           "workers_speedup": two / one, "cpu_count": os.cpu_count(), "loadavg": load}
+    out = {
+        "suite": args.suite,
+        "task": args.task,
+        "substeps": substeps,
+        "figures": figures,
+        "workers_speedup": two / one,
+        "cpu_count": os.cpu_count(),
+        "loadavg": load,
+    }
     if args.out:
         with open(args.out, "w") as f:
             json.dump(out, f, indent=1)

@@ -12,9 +12,8 @@ Integrity: `read` is what every reader does (each chunk checked against the chec
 is read); `read, unchecked` is the same read through zarr alone; `verify` is `seil inspect
 --verify` (every file hashed against the manifest). Each is reported as a ratio to `read`.
 """
-from __future__ import annotations
 
-import _setup  # noqa: F401  (first: the repository before bench/ on sys.path)
+from __future__ import annotations
 
 import argparse
 import json
@@ -24,6 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import _setup  # noqa: F401  (first: the repository before bench/ on sys.path)
 import numpy as np
 import zarr
 
@@ -55,12 +55,20 @@ def rendered_frames(T: int, seed: int, size: int = 128) -> np.ndarray:
 def make_episode(i: int, T: int) -> Episode:
     rng = np.random.default_rng(1000 + i)
     t = np.arange(T, dtype=np.float32)[:, None]
-    data = {k: (np.sin(t / 30 + rng.uniform(0, 6, d)) + rng.normal(0, 0.01, (T, d))).astype(np.float32)
-            for k, d in LOW_DIM.items()}
+    data = {
+        k: (np.sin(t / 30 + rng.uniform(0, 6, d)) + rng.normal(0, 0.01, (T, d))).astype(np.float32)
+        for k, d in LOW_DIM.items()
+    }
     for j, cam in enumerate(CAMERAS):
         data[cam] = rendered_frames(T, seed=2 * i + j)
-    meta = EpisodeMeta(task_index=i % 10, task_name=f"task-{i % 10}", instruction="pick up the bowl",
-                       source="base", success=True, seed=i)
+    meta = EpisodeMeta(
+        task_index=i % 10,
+        task_name=f"task-{i % 10}",
+        instruction="pick up the bowl",
+        source="base",
+        success=True,
+        seed=i,
+    )
     return Episode(data=data, meta=meta, first_frame=data["agentview_rgb"][0])
 
 
@@ -108,8 +116,10 @@ def run(episodes: int, steps: int, folder: Path) -> dict:
     image_bytes = sum(distinct[0].data[c].nbytes for c in CAMERAS) * episodes
 
     t0 = time.perf_counter()
-    n_read = sum(sum(x.nbytes for x in ep.data.values()) + ep.first_frame.nbytes
-                 for ep in TrajectoryStore.open(path).iter_episodes())
+    n_read = sum(
+        sum(x.nbytes for x in ep.data.values()) + ep.first_frame.nbytes
+        for ep in TrajectoryStore.open(path).iter_episodes()
+    )
     t_read = time.perf_counter() - t0
     assert n_read == total
     t0 = time.perf_counter()  # the same read with no checksum checks (zarr alone, as before the manifest)
@@ -126,14 +136,27 @@ def run(episodes: int, steps: int, folder: Path) -> dict:
     os.unlink(folder / "baseline.bin")
     mb = total / 1e6
     return {
-        "episodes": episodes, "steps": steps, "uncompressed_MB": mb, "on_disk_MB": on_disk / 1e6,
-        "compression_ratio": total / on_disk, "image_compression_ratio": image_bytes / image_disk,
-        "store_write_MBps": mb / t_write, "store_write_fsync_MBps": mb / t_write_sync,
-        "store_read_MBps": mb / t_read, "copy_write_fsync_MBps": mb / c_write, "copy_read_MBps": mb / c_read,
-        "write_ratio": c_write / t_write, "write_fsync_ratio": c_write / t_write_sync, "read_ratio": c_read / t_read,
-        "fingerprint_s": t_fingerprint, "fingerprint_MBps_on_disk": on_disk / 1e6 / t_fingerprint,
-        "read_s": t_read, "read_unchecked_s": t_read_raw, "verify_s": t_verify,
-        "checked_read_overhead": t_read / t_read_raw - 1, "verify_over_read": t_verify / t_read,
+        "episodes": episodes,
+        "steps": steps,
+        "uncompressed_MB": mb,
+        "on_disk_MB": on_disk / 1e6,
+        "compression_ratio": total / on_disk,
+        "image_compression_ratio": image_bytes / image_disk,
+        "store_write_MBps": mb / t_write,
+        "store_write_fsync_MBps": mb / t_write_sync,
+        "store_read_MBps": mb / t_read,
+        "copy_write_fsync_MBps": mb / c_write,
+        "copy_read_MBps": mb / c_read,
+        "write_ratio": c_write / t_write,
+        "write_fsync_ratio": c_write / t_write_sync,
+        "read_ratio": c_read / t_read,
+        "fingerprint_s": t_fingerprint,
+        "fingerprint_MBps_on_disk": on_disk / 1e6 / t_fingerprint,
+        "read_s": t_read,
+        "read_unchecked_s": t_read_raw,
+        "verify_s": t_verify,
+        "checked_read_overhead": t_read / t_read_raw - 1,
+        "verify_over_read": t_verify / t_read,
         "chunk_steps": {k: v["chunk_steps"] for k, v in store.summary()["keys"].items()},
     }
 
@@ -144,16 +167,24 @@ def table(r: dict) -> str:
         ("write + fsync", r["store_write_fsync_MBps"], r["copy_write_fsync_MBps"], r["write_fsync_ratio"]),
         ("read (iter_episodes)", r["store_read_MBps"], r["copy_read_MBps"], r["read_ratio"]),
     ]
-    lines = [f"{r['episodes']} episodes x {r['steps']} steps, {r['uncompressed_MB']:.0f} MB uncompressed, "
-             f"{r['on_disk_MB']:.0f} MB on disk (compression {r['compression_ratio']:.2f}x, images "
-             f"{r['image_compression_ratio']:.2f}x); fingerprint {r['fingerprint_s']:.2f} s", "",
-             "| operation | store MB/s | file copy MB/s | store / copy |", "|---|---:|---:|---:|"]
+    lines = [
+        f"{r['episodes']} episodes x {r['steps']} steps, {r['uncompressed_MB']:.0f} MB uncompressed, "
+        f"{r['on_disk_MB']:.0f} MB on disk (compression {r['compression_ratio']:.2f}x, images "
+        f"{r['image_compression_ratio']:.2f}x); fingerprint {r['fingerprint_s']:.2f} s",
+        "",
+        "| operation | store MB/s | file copy MB/s | store / copy |",
+        "|---|---:|---:|---:|",
+    ]
     lines += [f"| {name} | {s:.0f} | {c:.0f} | {ratio:.2f} |" for name, s, c, ratio in rows]
-    lines += ["", "| integrity | seconds | / read |", "|---|---:|---:|",
-              f"| read (every chunk checked as read) | {r['read_s']:.2f} | 1.00 |",
-              f"| read, unchecked (zarr alone) | {r['read_unchecked_s']:.2f} | {r['read_unchecked_s'] / r['read_s']:.2f} |",
-              f"| verify (seil inspect --verify) | {r['verify_s']:.2f} | {r['verify_over_read']:.2f} |",
-              f"| finalize (manifest + fingerprint) | {r['fingerprint_s']:.2f} | {r['fingerprint_s'] / r['read_s']:.2f} |"]
+    lines += [
+        "",
+        "| integrity | seconds | / read |",
+        "|---|---:|---:|",
+        f"| read (every chunk checked as read) | {r['read_s']:.2f} | 1.00 |",
+        f"| read, unchecked (zarr alone) | {r['read_unchecked_s']:.2f} | {r['read_unchecked_s'] / r['read_s']:.2f} |",
+        f"| verify (seil inspect --verify) | {r['verify_s']:.2f} | {r['verify_over_read']:.2f} |",
+        f"| finalize (manifest + fingerprint) | {r['fingerprint_s']:.2f} | {r['fingerprint_s'] / r['read_s']:.2f} |",
+    ]
     return "\n".join(lines)
 
 

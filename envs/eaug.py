@@ -6,6 +6,7 @@ An object that starts on or in another movable object (LIBERO's BDDL `:init`, e.
 cookie box) moves with its support: its default position is defined relative to that support.
 Resampling is per object: only the objects involved in a collision or a topple get new offsets.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -29,23 +30,24 @@ class EAugError(SeilError, RuntimeError):
 
 @dataclass(frozen=True)
 class EAug:
-    magnitude: float = 0.03       # metres: max |dx| and |dy| of each object's offset
-    max_tries: int = 20           # placements tried (per reset) before giving up with EAugError
-    settle_steps: int = 10        # zero-action control steps (0.5 s) to let a placement settle
+    magnitude: float = 0.03  # metres: max |dx| and |dy| of each object's offset
+    max_tries: int = 20  # placements tried (per reset) before giving up with EAugError
+    settle_steps: int = 10  # zero-action control steps (0.5 s) to let a placement settle
     penetration_tol: float = 0.002  # metres of new interpenetration that count as a collision
-    max_tilt: float = 0.35        # radians (~20 deg) an object may tilt while settling
-    max_drift: float = 0.02       # metres an object may end from its placement (x, y) or from
-                                  # its unperturbed rest height (z) after settling
+    max_tilt: float = 0.35  # radians (~20 deg) an object may tilt while settling
+    max_drift: float = 0.02  # metres an object may end from its placement (x, y) or from
+    # its unperturbed rest height (z) after settling
 
     def __post_init__(self):
         if not (0.0 <= self.magnitude <= 0.2):
             raise ValueError(f"E_aug magnitude must be in [0, 0.2] metres, got {self.magnitude}")
         if self.max_tries < 1 or self.settle_steps < 1:
-            raise ValueError(f"E_aug max_tries and settle_steps must be >= 1, got {self.max_tries}, "
-                             f"{self.settle_steps}")
+            raise ValueError(
+                f"E_aug max_tries and settle_steps must be >= 1, got {self.max_tries}, {self.settle_steps}"
+            )
 
 
-def _supports(env: "LiberoEnv") -> dict[str, str]:
+def _supports(env: LiberoEnv) -> dict[str, str]:
     """object -> the movable object it starts on or in (BDDL `:init`), for objects that have one."""
     problem = env.raw.parsed_problem
     movable = set(env.object_names)
@@ -72,7 +74,7 @@ def _root(support: dict[str, str], name: str) -> str:
 class _Scene:
     """Which entity each geom belongs to, for classifying contacts."""
 
-    def __init__(self, env: "LiberoEnv"):
+    def __init__(self, env: LiberoEnv):
         m = env._model
         entity_of_root: dict[int, str] = {}
         for name in [*env.raw.objects_dict, *env.raw.fixtures_dict]:
@@ -110,8 +112,9 @@ def _tilt(q0_wxyz: np.ndarray, q1_wxyz: np.ndarray) -> float:
     return float(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
-def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
-            context: str) -> tuple[dict[str, list[float]], int]:
+def perturb(
+    env: LiberoEnv, eaug: EAug, state: np.ndarray, *, seed: int, context: str
+) -> tuple[dict[str, list[float]], int]:
     """Perturb the scene of `env` (already set to `state`) and settle it. Returns the applied
     offsets {object: [dx, dy]} and the number of placements tried.
 
@@ -141,8 +144,9 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
         # are judged against where the unperturbed scene comes to rest.
         for _ in range(eaug.settle_steps):
             env.raw.step(zero)
-        rest = {n: (d.qpos[qadr[n]:qadr[n] + 3].copy(), d.qpos[qadr[n] + 3:qadr[n] + 7].copy())
-                for n in names}  # where the unperturbed scene comes to rest
+        rest = {
+            n: (d.qpos[qadr[n] : qadr[n] + 3].copy(), d.qpos[qadr[n] + 3 : qadr[n] + 7].copy()) for n in names
+        }  # where the unperturbed scene comes to rest
         cache[key] = reference, rest
     reference, rest = cache[key]
     own = {n: rng.uniform(-eaug.magnitude, eaug.magnitude, 2) for n in free}
@@ -151,7 +155,7 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
         offsets = {n: own[_root(support, n)] for n in names}
         env.set_state(state)
         for n in names:
-            d.qpos[qadr[n]:qadr[n] + 2] += offsets[n]
+            d.qpos[qadr[n] : qadr[n] + 2] += offsets[n]
         mujoco.mj_forward(m, d)
         bad = set()
         for pair, dist in scene.contacts(d).items():
@@ -163,15 +167,15 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
             for _ in range(eaug.settle_steps):
                 env.raw.step(zero)
             for n in names:
-                pos, quat = d.qpos[qadr[n]:qadr[n] + 3], d.qpos[qadr[n] + 3:qadr[n] + 7]
+                pos, quat = d.qpos[qadr[n] : qadr[n] + 3], d.qpos[qadr[n] + 3 : qadr[n] + 7]
                 # x, y against the placement; z against the unperturbed rest height (objects are
                 # dropped from a few cm); tilt against either orientation. Some official states
                 # interpenetrate and eject an object: judged against the placement, not that.
-                placed_xy = state[1 + qadr[n]:3 + qadr[n]] + offsets[n]
+                placed_xy = state[1 + qadr[n] : 3 + qadr[n]] + offsets[n]
                 drift = max(float(np.abs(pos[:2] - placed_xy).max()), abs(pos[2] - rest[n][0][2]))
                 if not np.isfinite(drift):
                     drift = np.inf
-                tilt = min(_tilt(rest[n][1], quat), _tilt(state[4 + qadr[n]:8 + qadr[n]], quat))
+                tilt = min(_tilt(rest[n][1], quat), _tilt(state[4 + qadr[n] : 8 + qadr[n]], quat))
                 if drift > eaug.max_drift or tilt > eaug.max_tilt:
                     bad.add(n)
                     problems.append(f"{n} off by {drift * 100:.1f} cm, tilted {np.degrees(tilt):.0f} deg")
@@ -185,5 +189,7 @@ def perturb(env: "LiberoEnv", eaug: EAug, state: np.ndarray, *, seed: int,
             if n in redraw:
                 own[n] = rng.uniform(-eaug.magnitude, eaug.magnitude, 2)
     recent = "; ".join(problems[-5:])
-    raise EAugError(f"E_aug found no valid placement for {context} seed {seed} in {eaug.max_tries} "
-                    f"tries (magnitude {eaug.magnitude} m); last problems: {recent}")
+    raise EAugError(
+        f"E_aug found no valid placement for {context} seed {seed} in {eaug.max_tries} "
+        f"tries (magnitude {eaug.magnitude} m); last problems: {recent}"
+    )

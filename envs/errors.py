@@ -9,6 +9,7 @@ The message of an expected failure names the bad value, what was expected and wh
 1 for a failure (a damaged store, a run that failed, a simulator error). Subclasses that are
 failures set it to 1.
 """
+
 from __future__ import annotations
 
 

@@ -13,6 +13,7 @@ Observation keys follow the LIBERO HDF5 datasets, so imported demos and our roll
   images are stored as rendered, upside down). All float observations are float32.
 Quaternions returned by this module are (x, y, z, w), robosuite's convention.
 """
+
 from __future__ import annotations
 
 import logging
@@ -72,8 +73,7 @@ def _suite_goal_entities(suite: str) -> list[list[str]]:
     import_robosuite()
     from libero.libero.envs import bddl_utils
 
-    return [_goal_entities(bddl_utils.robosuite_parse_problem(t.bddl_file)["goal_state"])
-            for t in list_tasks(suite)]
+    return [_goal_entities(bddl_utils.robosuite_parse_problem(t.bddl_file)["goal_state"]) for t in list_tasks(suite)]
 
 
 def _goal_entities(goal_state) -> list[str]:
@@ -93,8 +93,15 @@ def object_states_size(suite: str) -> int:
     return ENTITY_DIM * max(len(e) for e in _suite_goal_entities(suite))
 
 
-def make(suite: str, task: int | str, *, obs: str = "state", image_size: int = 128,
-         antialias: bool = True, seed: int | None = None) -> "LiberoEnv":
+def make(
+    suite: str,
+    task: int | str,
+    *,
+    obs: str = "state",
+    image_size: int = 128,
+    antialias: bool = True,
+    seed: int | None = None,
+) -> LiberoEnv:
     """Build the env for one task. `seed` seeds the env's own RNG, used when reset() is given no
     seed (E_aug offsets); `antialias=False` renders without multisampling (about 1.4x faster)."""
     spec = get_task(suite, task)
@@ -108,8 +115,15 @@ def make(suite: str, task: int | str, *, obs: str = "state", image_size: int = 1
 class LiberoEnv:
     action_dim = 7
 
-    def __init__(self, spec: TaskSpec, *, obs_mode: str = "state", image_size: int = 128,
-                 antialias: bool = True, seed: int | None = None):
+    def __init__(
+        self,
+        spec: TaskSpec,
+        *,
+        obs_mode: str = "state",
+        image_size: int = 128,
+        antialias: bool = True,
+        seed: int | None = None,
+    ):
         import_robosuite()
         from libero.libero.envs.env_wrapper import ControlEnv
 
@@ -128,10 +142,15 @@ class LiberoEnv:
         np.random.seed(FIXTURE_SEED)
         try:
             with quiet_stdout():
-                wrapper = ControlEnv(bddl_file_name=spec.bddl_file, use_camera_obs=False,
-                                     has_renderer=False, has_offscreen_renderer=False,
-                                     hard_reset=False, ignore_done=True,
-                                     horizon=10 * spec.horizon + 1000)
+                wrapper = ControlEnv(
+                    bddl_file_name=spec.bddl_file,
+                    use_camera_obs=False,
+                    has_renderer=False,
+                    has_offscreen_renderer=False,
+                    hard_reset=False,
+                    ignore_done=True,
+                    horizon=10 * spec.horizon + 1000,
+                )
         finally:
             np.random.set_state(rng_state)
         self.raw = wrapper.env  # the LIBERO problem env (a robosuite MujocoEnv)
@@ -167,8 +186,7 @@ class LiberoEnv:
         self._eaug_cache: dict = {}  # E_aug's per-task and per-initial-state references
 
     # ----- episode control -------------------------------------------------------------------
-    def reset(self, init_state: int | None = None, *, eaug: "EAug | None" = None,
-              seed: int | None = None) -> dict:
+    def reset(self, init_state: int | None = None, *, eaug: EAug | None = None, seed: int | None = None) -> dict:
         """Start an episode from official initial state `init_state` (an index; None: index 0, or
         an index drawn from `seed` when one is given), optionally perturbed by E_aug (offsets from
         `seed`, or from the env's RNG when no seed is given; the seed used is recorded), then
@@ -190,15 +208,24 @@ class LiberoEnv:
 
             if seed is None:
                 seed = int(self._rng.integers(2**31))
-            offsets, tries = perturb(self, eaug, self._init_states[index], seed=int(seed),
-                                     context=f"{self.spec.suite}/{self.spec.name} init_state {index}")
+            offsets, tries = perturb(
+                self,
+                eaug,
+                self._init_states[index],
+                seed=int(seed),
+                context=f"{self.spec.suite}/{self.spec.name} init_state {index}",
+            )
         zero = np.zeros(self.action_dim)
         for _ in range(SETTLE_STEPS):
             self.raw.step(zero)
         mujoco.mj_forward(self._model, self._data)  # see step()
         self._begin_episode()
-        self.last_reset_info = {"init_state_index": index, "eaug_offsets": offsets,
-                                "eaug_tries": tries, "seed": None if seed is None else int(seed)}
+        self.last_reset_info = {
+            "init_state_index": index,
+            "eaug_offsets": offsets,
+            "eaug_tries": tries,
+            "seed": None if seed is None else int(seed),
+        }
         return self._obs()
 
     def reset_to(self, state: np.ndarray) -> dict:
@@ -208,8 +235,7 @@ class LiberoEnv:
         substep toward +-1; not part of the MuJoCo state) restarts at 0, as after LIBERO's reset."""
         self._restart(state)
         self._begin_episode()
-        self.last_reset_info = {"init_state_index": None, "eaug_offsets": {}, "eaug_tries": 0,
-                                "seed": None}
+        self.last_reset_info = {"init_state_index": None, "eaug_offsets": {}, "eaug_tries": 0, "seed": None}
         return self._obs()
 
     def _restart(self, state: np.ndarray) -> None:
@@ -248,16 +274,14 @@ class LiberoEnv:
         reason = self._instability()
         if reason:
             self._ended = reason
-            return self._obs(safe=False), True, {"success": False, "t": self._t,
-                                                 "failure_reason": reason}
+            return self._obs(safe=False), True, {"success": False, "t": self._t, "failure_reason": reason}
         self._ever_success = self._ever_success or self.success()
         failure = ""
         if self._t >= self.spec.horizon:
             self._ended = "horizon"
             failure = "" if self._ever_success else "horizon"
         done = self._ever_success or self._ended is not None
-        return self._obs(), done, {"success": self._ever_success, "t": self._t,
-                                   "failure_reason": failure}
+        return self._obs(), done, {"success": self._ever_success, "t": self._t, "failure_reason": failure}
 
     def success(self) -> bool:
         """LIBERO's check: the AND of the task's BDDL goal predicates, in the current state."""
@@ -287,8 +311,10 @@ class LiberoEnv:
         state = np.asarray(state, dtype=np.float64)
         expected = 1 + self._model.nq + self._model.nv
         if state.shape != (expected,):
-            raise ValueError(f"state must have shape ({expected},) = [time, qpos ({self._model.nq}),"
-                             f" qvel ({self._model.nv})] for {self.spec.name}, got {state.shape}")
+            raise ValueError(
+                f"state must have shape ({expected},) = [time, qpos ({self._model.nq}),"
+                f" qvel ({self._model.nv})] for {self.spec.name}, got {state.shape}"
+            )
         if not np.isfinite(state).all():
             raise ValueError("state contains NaN or infinite values")
         return state
@@ -297,11 +323,14 @@ class LiberoEnv:
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"action must be a numeric array of shape ({self.action_dim},), got "
-                             f"{type(action).__name__}") from None
+            raise ValueError(
+                f"action must be a numeric array of shape ({self.action_dim},), got {type(action).__name__}"
+            ) from None
         if a.shape != (self.action_dim,):
-            raise ValueError(f"action must have shape ({self.action_dim},) (OSC_POSE delta xyz, "
-                             f"delta axis-angle, gripper -1 open/+1 close), got shape {a.shape}")
+            raise ValueError(
+                f"action must have shape ({self.action_dim},) (OSC_POSE delta xyz, "
+                f"delta axis-angle, gripper -1 open/+1 close), got shape {a.shape}"
+            )
         if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a.tolist()}")
         return a
@@ -325,9 +354,11 @@ class LiberoEnv:
         return self._obs()
 
     def _obs(self, safe: bool = True) -> dict:
-        obs = {"joint_states": self.joint_states(),
-               "gripper_states": self.gripper_qpos().astype(np.float32),
-               "ee_states": self._ee_states()}
+        obs = {
+            "joint_states": self.joint_states(),
+            "gripper_states": self.gripper_qpos().astype(np.float32),
+            "ee_states": self._ee_states(),
+        }
         if self.obs_mode == "state":
             obs["object_states"] = self._object_states()
         elif safe:
@@ -353,7 +384,7 @@ class LiberoEnv:
         for i, name in enumerate(self.task_objects):
             pos, quat = self.object_pose(name)
             joint = self._joint_position(name) if name in self._articulated else 0.0
-            out[i * ENTITY_DIM:(i + 1) * ENTITY_DIM] = np.concatenate([pos, quat, [joint]])
+            out[i * ENTITY_DIM : (i + 1) * ENTITY_DIM] = np.concatenate([pos, quat, [joint]])
         return out
 
     def _joint_position(self, name: str) -> float:
@@ -375,7 +406,8 @@ class LiberoEnv:
                 raise RuntimeError(
                     f"cannot create a headless OpenGL context with MUJOCO_GL={gl} ({e}). EGL needs "
                     "libegl1 libegl-mesa0 libgl1-mesa-dri; the fallback is OSMesa (libosmesa6): "
-                    "MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa") from e
+                    "MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa"
+                ) from e
         return self._renderers[size]
 
     def _render(self, camera: str, size: int) -> np.ndarray:

@@ -10,6 +10,7 @@ Every job yields exactly one Result: a worker that crashes (segfault, os._exit) 
 the reason; an exception raised by episode_fn is reported with its traceback (not retried: it
 would most likely raise again).
 """
+
 from __future__ import annotations
 
 import collections
@@ -19,9 +20,10 @@ import os
 import signal
 import time
 import traceback
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from multiprocessing.connection import wait
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any
 
 from envs.eaug import EAug
 
@@ -32,6 +34,7 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
 @dataclass(frozen=True)
 class Job:
     """One episode to run. `suite=None` gives episode_fn no env (env=None)."""
+
     suite: str | None
     task: int | str | None = None
     init_state: int | None = None
@@ -40,9 +43,9 @@ class Job:
     obs: str = "state"
     image_size: int = 128
     antialias: bool = True
-    payload: Any = None          # whatever episode_fn needs (policy path, horizon, ...)
-    job_id: Any = None           # set by the pool to the job's position when None
-    attempt: int = 1             # set by the pool: 1, then 2.. on retries after a crash/hang
+    payload: Any = None  # whatever episode_fn needs (policy path, horizon, ...)
+    job_id: Any = None  # set by the pool to the job's position when None
+    attempt: int = 1  # set by the pool: 1, then 2.. on retries after a crash/hang
 
     @property
     def env_key(self) -> tuple | None:
@@ -56,11 +59,11 @@ class Result:
     job_id: Any
     job: Job
     ok: bool
-    value: Any = None            # episode_fn's return value when ok
-    error: str = ""              # why not ok: traceback text, 'worker crashed ...', 'timeout ...'
+    value: Any = None  # episode_fn's return value when ok
+    error: str = ""  # why not ok: traceback text, 'worker crashed ...', 'timeout ...'
     attempts: int = 1
     worker_pid: int | None = None
-    seconds: float = 0.0         # wall time of the last attempt
+    seconds: float = 0.0  # wall time of the last attempt
     history: list[str] = field(default_factory=list)  # errors of earlier attempts
 
 
@@ -84,8 +87,9 @@ def _worker_main(conn, episode_fn: Callable, max_envs: int) -> None:
 
                     while len(envs) >= max_envs:
                         envs.popitem(last=False)[1].close()
-                    envs[key] = make(job.suite, job.task, obs=job.obs, image_size=job.image_size,
-                                     antialias=job.antialias)
+                    envs[key] = make(
+                        job.suite, job.task, obs=job.obs, image_size=job.image_size, antialias=job.antialias
+                    )
                 envs.move_to_end(key)
                 env = envs[key]
             value = episode_fn(env, job)
@@ -117,8 +121,9 @@ def _environ(values: dict[str, str]):
 class _Worker:
     def __init__(self, ctx, episode_fn, max_envs: int, env: dict[str, str]):
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_worker_main, args=(child, episode_fn, max_envs),
-                                   daemon=True, name="seil-env-worker")
+        self.process = ctx.Process(
+            target=_worker_main, args=(child, episode_fn, max_envs), daemon=True, name="seil-env-worker"
+        )
         with _environ(env):
             self.process.start()
         child.close()
@@ -166,9 +171,16 @@ class WorkerPool:
     it completes. Workers start on first use and live until close() (use it as a context
     manager), so envs stay built across map() calls."""
 
-    def __init__(self, n_workers: int, episode_fn: Callable[[Any, Job], Any], *,
-                 timeout_s: float = 600.0, retries: int = 1, max_envs_per_worker: int = 2,
-                 mujoco_gl: str | None = None):
+    def __init__(
+        self,
+        n_workers: int,
+        episode_fn: Callable[[Any, Job], Any],
+        *,
+        timeout_s: float = 600.0,
+        retries: int = 1,
+        max_envs_per_worker: int = 2,
+        mujoco_gl: str | None = None,
+    ):
         if n_workers < 1:
             raise ValueError(f"n_workers must be >= 1, got {n_workers}")
         if timeout_s <= 0 or retries < 0:
@@ -186,12 +198,12 @@ class WorkerPool:
         self._workers: list[_Worker] = []
         self.replaced = 0  # workers replaced after a crash or hang
 
-    def map(self, jobs: Iterable[Job],
-            progress: Callable[[int, int, Result], None] | None = None) -> Iterator[Result]:
+    def map(self, jobs: Iterable[Job], progress: Callable[[int, int, Result], None] | None = None) -> Iterator[Result]:
         """Run `jobs`, yielding results in completion order; `progress(done, total, result)` is
         called after each. A job without job_id gets its position in `jobs`."""
-        queue = collections.deque(job if job.job_id is not None else replace(job, job_id=i)
-                                  for i, job in enumerate(jobs))
+        queue = collections.deque(
+            job if job.job_id is not None else replace(job, job_id=i) for i, job in enumerate(jobs)
+        )
         total, done = len(queue), 0
         history: dict[Any, list[str]] = collections.defaultdict(list)
         try:
@@ -201,8 +213,7 @@ class WorkerPool:
                 # Wake at least every second: an exception raised into this thread (a stopping
                 # process's interrupt, flows.stages.interrupt_stages) lands only between waits.
                 timeout = max(0.0, min(min(w.deadline for w in busy) - time.monotonic(), 1.0))
-                ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy],
-                                 timeout=timeout))
+                ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout=timeout))
                 for w in busy:
                     result = self._collect(w, ready, queue, history)
                     if result is not None:
@@ -241,8 +252,7 @@ class WorkerPool:
                 queue.remove(pick)
                 w.send(pick, self.timeout_s)
 
-    def _collect(self, w: _Worker, ready: set, queue: collections.deque,
-                 history: dict) -> Result | None:
+    def _collect(self, w: _Worker, ready: set, queue: collections.deque, history: dict) -> Result | None:
         job = w.job
         seconds = time.monotonic() - w.started
         if w.conn in ready or w.conn.poll():
@@ -254,10 +264,17 @@ class WorkerPool:
                 w.job = None
                 w.deadline = float("inf")
                 ok = status == "ok"
-                return Result(job_id=job_id, job=job, ok=ok, value=value if ok else None,
-                              error="" if ok else value, attempts=job.attempt,
-                              worker_pid=w.process.pid, seconds=seconds,
-                              history=history.pop(job_id, []))
+                return Result(
+                    job_id=job_id,
+                    job=job,
+                    ok=ok,
+                    value=value if ok else None,
+                    error="" if ok else value,
+                    attempts=job.attempt,
+                    worker_pid=w.process.pid,
+                    seconds=seconds,
+                    history=history.pop(job_id, []),
+                )
         if w.process.sentinel in ready or not w.process.is_alive():
             w.process.join(1)
             reason = _exit_reason(w.process.exitcode)
@@ -273,15 +290,23 @@ class WorkerPool:
             history[job.job_id].append(f"attempt {job.attempt}: {reason}")
             queue.appendleft(replace(job, attempt=job.attempt + 1))
             return None
-        return Result(job_id=job.job_id, job=job, ok=False, error=reason, attempts=job.attempt,
-                      worker_pid=pid, seconds=seconds, history=history.pop(job.job_id, []))
+        return Result(
+            job_id=job.job_id,
+            job=job,
+            ok=False,
+            error=reason,
+            attempts=job.attempt,
+            worker_pid=pid,
+            seconds=seconds,
+            history=history.pop(job.job_id, []),
+        )
 
     def close(self) -> None:
         for w in self._workers:
             w.stop()
         self._workers.clear()
 
-    def __enter__(self) -> "WorkerPool":
+    def __enter__(self) -> WorkerPool:
         return self
 
     def __exit__(self, *exc) -> None:

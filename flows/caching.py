@@ -19,6 +19,7 @@ content fingerprint). A missing, unfinished, overwritten or foreign artifact mak
 the cache, so the producer re-runs, and since its fingerprint feeds the keys of every stage after
 it, they re-run too.
 """
+
 from __future__ import annotations
 
 import ast
@@ -28,10 +29,11 @@ import json
 import os
 import textwrap
 import types
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Literal
+from typing import Any, Literal
 
 import pydantic
 from prefect.cache_policies import CachePolicy
@@ -47,9 +49,9 @@ class Artifact(pydantic.BaseModel):
     kind: Kind
     path: str
     fingerprint: str
-    seconds: float = 0.0          # wall time of the stage body that made it (for Prefect's share)
-    started: float = 0.0          # epoch seconds when that body started
-    info: dict[str, Any] = {}     # small summary for logs and tables (episodes, success rate, ...)
+    seconds: float = 0.0  # wall time of the stage body that made it (for Prefect's share)
+    started: float = 0.0  # epoch seconds when that body started
+    info: dict[str, Any] = {}  # small summary for logs and tables (episodes, success rate, ...)
     reused_from: str | None = None  # copied from another run's output with the same key (not computed)
 
 
@@ -120,7 +122,7 @@ class _Tree:
     packages: frozenset[str]
 
     @classmethod
-    def scan(cls, root: Path) -> "_Tree":
+    def scan(cls, root: Path) -> _Tree:
         modules, packages = set(), set()
         for top in PROJECT_PACKAGES:
             for f in (root / top).rglob("*.py"):
@@ -148,7 +150,7 @@ def _module_file(name: str, root: Path) -> Path | None:
     return _Tree.scan(root).file(name)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _parsed(source: bytes) -> ast.Module:
     return ast.parse(source)
 
@@ -166,14 +168,14 @@ def _import_targets(node: ast.AST, importer: str, tree: _Tree) -> list[tuple[str
         base = node.module or ""
         if node.level:
             pkg = (importer if importer in tree.packages else importer.rpartition(".")[0]).split(".")
-            pkg = pkg[:len(pkg) - (node.level - 1)]
+            pkg = pkg[: len(pkg) - (node.level - 1)]
             base = ".".join([*pkg, *([node.module] if node.module else [])])
         if base in tree.modules:
             out.append((None, base))
         for a in node.names:
             sub = f"{base}.{a.name}"
             if a.name != "*" and sub in tree.modules:
-                out.append((a.asname or a.name, sub))          # `from pkg import submodule`
+                out.append((a.asname or a.name, sub))  # `from pkg import submodule`
             elif a.name != "*" and base in tree.modules:
                 out.append((a.asname or a.name, base))
     elif isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in tree.modules:
@@ -181,7 +183,7 @@ def _import_targets(node: ast.AST, importer: str, tree: _Tree) -> list[tuple[str
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def _module_imports(name: str, source: bytes, tree: _Tree) -> frozenset[str]:
     """Every project module that module `name` (of that source) imports anywhere in its file (top
     level, inside functions, under TYPE_CHECKING: the code imports lazily), and its parent packages."""
@@ -211,7 +213,7 @@ def _walk_code(node: ast.AST) -> Iterator[ast.AST]:
         yield n
         if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
             todo.extend(c for c in ast.iter_child_nodes(n) if c is not n.returns)
-        elif isinstance(n, ast.arguments):       # defaults stay; an `ast.arg` is a name and its annotation
+        elif isinstance(n, ast.arguments):  # defaults stay; an `ast.arg` is a name and its annotation
             todo.extend(c for c in ast.iter_child_nodes(n) if not isinstance(c, ast.arg))
         else:
             todo.extend(ast.iter_child_nodes(n))
@@ -225,7 +227,7 @@ def _top_level(module: ast.Module, name: str, tree: _Tree) -> tuple[dict[str, li
         if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             defs.setdefault(stmt.name, []).append(stmt)
         elif isinstance(stmt, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
-            for t in (stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]):
+            for t in stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]:
                 for n in ast.walk(t):
                     if isinstance(n, ast.Name):
                         defs.setdefault(n.id, []).append(stmt)
@@ -238,10 +240,10 @@ def _top_level(module: ast.Module, name: str, tree: _Tree) -> tuple[dict[str, li
 
 def _segment(lines: list[bytes], stmt: ast.stmt) -> bytes:
     first = min([stmt.lineno, *(d.lineno for d in getattr(stmt, "decorator_list", []))])
-    return b"\n".join(lines[first - 1:stmt.end_lineno])
+    return b"\n".join(lines[first - 1 : stmt.end_lineno])
 
 
-@lru_cache(maxsize=None)
+@cache
 def _closure(module: str, qualname: str, root: Path) -> tuple[CodeClosure, str] | None:
     """For a top-level function of a project module (else None)."""
     tree = _Tree.scan(root)
@@ -286,7 +288,7 @@ def _code_names(code: types.CodeType) -> set[str]:
     return set(code.co_names).union(*(_code_names(c) for c in code.co_consts if isinstance(c, types.CodeType)))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _foreign_closure(body: Callable, root: Path) -> tuple[CodeClosure, str]:
     """For a body that is not a top-level function of a project module (a stand-in a test or a
     script puts into STAGES): its source (or bytecode, when there is no source file), and the
@@ -300,7 +302,7 @@ def _foreign_closure(body: Callable, root: Path) -> tuple[CodeClosure, str]:
     except (OSError, TypeError, SyntaxError):
         own = _code_fingerprint(body.__code__)
     for name in _code_names(body.__code__):
-        seeds.add(name)                                  # `import envs.eaug` names it in the bytecode
+        seeds.add(name)  # `import envs.eaug` names it in the bytecode
         value = getattr(body, "__globals__", {}).get(name)
         owner = value.__name__ if isinstance(value, types.ModuleType) else getattr(value, "__module__", None)
         if isinstance(owner, str):
@@ -392,6 +394,7 @@ class StageKeyPolicy(CachePolicy):
 # expert demos, selector and round 0; schemes share round 1's rollouts) copy the finished output
 # instead of recomputing it. The index only points at outputs; each is re-validated before a copy.
 
+
 def _index_file(index: str | Path, key: str) -> Path:
     return Path(index) / f"{key}.json"
 
@@ -440,7 +443,10 @@ def copy_artifact(src: Artifact, out: str | Path, started: float, seconds: float
     fp = fingerprint_of(src.kind, out)
     if fp != src.fingerprint:
         raise RuntimeError(f"copy of {src.path} to {out} changed its fingerprint ({src.fingerprint} -> {fp})")
-    info = {k: (str(out) + v[len(src.path):] if isinstance(v, str) and v.startswith(src.path) else v)
-            for k, v in src.info.items()}
-    return Artifact(kind=src.kind, path=str(out), fingerprint=fp, started=started, seconds=seconds, info=info,
-                    reused_from=src.path)
+    info = {
+        k: (str(out) + v[len(src.path) :] if isinstance(v, str) and v.startswith(src.path) else v)
+        for k, v in src.info.items()
+    }
+    return Artifact(
+        kind=src.kind, path=str(out), fingerprint=fp, started=started, seconds=seconds, info=info, reused_from=src.path
+    )

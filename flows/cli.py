@@ -7,6 +7,7 @@ Errors: an expected failure (a `SeilError`, pydantic's ValidationError, and what
 for its lower layers) ends the command through `fail`: ONE line `error: <message>` on stderr, exit
 code 2 for bad input and 1 for a failure (`exit_code`). Anything else is a bug and keeps its traceback.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,7 +17,7 @@ import sys
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import NoReturn, Optional
+from typing import NoReturn
 
 import typer
 
@@ -29,10 +30,10 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-selector_app = typer.Typer(help="The trajectory selector: train it on expert demos, score rollouts.",
-                           no_args_is_help=True)
-pool_app = typer.Typer(help="The pool the policy trains on: expert demos + selected rollouts.",
-                       no_args_is_help=True)
+selector_app = typer.Typer(
+    help="The trajectory selector: train it on expert demos, score rollouts.", no_args_is_help=True
+)
+pool_app = typer.Typer(help="The pool the policy trains on: expert demos + selected rollouts.", no_args_is_help=True)
 app.add_typer(selector_app, name="selector")
 app.add_typer(pool_app, name="pool")
 
@@ -107,14 +108,16 @@ def reported(*also: type[BaseException]) -> Iterator[None]:
 
 
 # ---------------------------------------------------------------------------------------- options
-POLICY_HELP = ("Policy checkpoint written by `seil train`, or 'expert': the scripted expert as a "
-               "reference actor (checks the pipeline; not a learned policy).")
+POLICY_HELP = (
+    "Policy checkpoint written by `seil train`, or 'expert': the scripted expert as a "
+    "reference actor (checks the pipeline; not a learned policy)."
+)
 EAUG_HELP = "E_aug magnitude in metres: max |dx|, |dy| of each object's initial offset (0: off)."
 TASKS_HELP = "Comma-separated task indices or names (default: every task of the suite the policy knows)."
 SUITE_HELP = "LIBERO suite: libero_spatial, libero_object, libero_goal, libero_10."
 
 
-def parse_tasks(value: Optional[str]) -> Optional[list]:
+def parse_tasks(value: str | None) -> list | None:
     """`--tasks` as given: comma-separated task indices or names; None or empty: all tasks."""
     if not value:
         return None
@@ -126,16 +129,17 @@ def deprecated_alias(flag: str, **bounds) -> typer.models.OptionInfo:
     return typer.Option(None, flag, hidden=True, help="Deprecated: use --eaug-magnitude.", **bounds)
 
 
-def eaug_magnitude_of(value: float, old: Optional[float], flag: str) -> float:
+def eaug_magnitude_of(value: float, old: float | None, flag: str) -> float:
     """--eaug-magnitude, or its deprecated alias `flag` (with a one-line notice on stderr) if given;
     both given with different values is bad input."""
     if old is None:
         return value
-    typer.echo(f"warning: {flag} is deprecated; use --eaug-magnitude (the same E_aug magnitude in metres)",
-               err=True)
+    typer.echo(f"warning: {flag} is deprecated; use --eaug-magnitude (the same E_aug magnitude in metres)", err=True)
     if value not in (0.0, old):
-        fail(f"{flag} {old} and --eaug-magnitude {value}: two E_aug magnitudes given; pass only --eaug-magnitude",
-             BAD_INPUT)
+        fail(
+            f"{flag} {old} and --eaug-magnitude {value}: two E_aug magnitudes given; pass only --eaug-magnitude",
+            BAD_INPUT,
+        )
     return old
 
 
@@ -157,20 +161,30 @@ def _inspect(path: str, as_json: bool) -> None:
         return
     console = Console()
     console.print(f"[bold]{s['path']}[/bold] (format v{s['format_version']})", soft_wrap=True)
-    console.print(f"{s['episodes']} episodes, {s['steps']} steps, {s['successes']} successes, {s['scored']} scored, "
-                  f"{s['bytes_on_disk'] / 1e6:.2f} MB on disk", soft_wrap=True)
-    console.print(f"fingerprint: {s['fingerprint'] or '(not finished: no checksum manifest, cannot be verified)'}",
-                  soft_wrap=True)
+    console.print(
+        f"{s['episodes']} episodes, {s['steps']} steps, {s['successes']} successes, {s['scored']} scored, "
+        f"{s['bytes_on_disk'] / 1e6:.2f} MB on disk",
+        soft_wrap=True,
+    )
+    console.print(
+        f"fingerprint: {s['fingerprint'] or '(not finished: no checksum manifest, cannot be verified)'}", soft_wrap=True
+    )
     if s["manifest_files"]:
-        console.print(f"checksum manifest: {s['manifest_files']} files; their list and sizes checked on open, "
-                      "their bytes as they are read (--verify: all of them now)", soft_wrap=True)
+        console.print(
+            f"checksum manifest: {s['manifest_files']} files; their list and sizes checked on open, "
+            "their bytes as they are read (--verify: all of them now)",
+            soft_wrap=True,
+        )
     for title, rows in (("task", s["per_task"]), ("source", s["per_source"]), ("round", s["per_round"])):
         table = Table(title=f"per {title}", title_justify="left")
         for col in (title, *(["name"] if title == "task" else []), "episodes", "steps", "successes"):
             table.add_column(col, justify="left" if col in ("name", "source") else "right")
         for key, row in rows.items():
-            table.add_row(key, *([row["name"]] if title == "task" else []),
-                          *(str(row[c]) for c in ("episodes", "steps", "successes")))
+            table.add_row(
+                key,
+                *([row["name"]] if title == "task" else []),
+                *(str(row[c]) for c in ("episodes", "steps", "successes")),
+            )
         console.print(table)
     table = Table(title="keys", title_justify="left")
     for col in ("key", "per-step shape", "dtype", "steps per chunk"):
@@ -195,8 +209,11 @@ def _verify(path: str) -> None:
     except StoreError as err:
         fail(err, FAILED)
     if problems:
-        fail(f"{path}: damaged store, {len(problems)} file(s) differ from its checksum manifest:", FAILED,
-             details=problems)
+        fail(
+            f"{path}: damaged store, {len(problems)} file(s) differ from its checksum manifest:",
+            FAILED,
+            details=problems,
+        )
     files = store.summary()["manifest_files"]
     typer.echo(f"verified: all {files} files match the checksum manifest ({time.perf_counter() - t0:.1f} s)")
 
@@ -218,14 +235,24 @@ def selector_train(
     from seil_core.selector import SelectorConfig, describe, train_selector
 
     with reported():
-        config = SelectorConfig(variant=variant, epochs=epochs, holdout_per_task=holdout, image_size=image_size,
-                                pretrained_path=pretrained, seed=seed)
-        d = describe(train_selector(demos, out, config, val_path=val,
-                                    progress=lambda msg: typer.echo(msg, err=True)))
-    val_text = (f", val accuracy {100 * d['val_accuracy']:.1f}% on {d['val_episodes']} demos ({d['val_source']})"
-                if d["val_accuracy"] is not None else ", no validation data")
-    typer.echo(f"{out}: {variant} selector over {len(d['task_names'])} tasks, {d['demos']['episodes']} demos, "
-               f"{d['train_seconds']:.0f} s; train accuracy {100 * d['train_accuracy']:.1f}%{val_text}")
+        config = SelectorConfig(
+            variant=variant,
+            epochs=epochs,
+            holdout_per_task=holdout,
+            image_size=image_size,
+            pretrained_path=pretrained,
+            seed=seed,
+        )
+        d = describe(train_selector(demos, out, config, val_path=val, progress=lambda msg: typer.echo(msg, err=True)))
+    val_text = (
+        f", val accuracy {100 * d['val_accuracy']:.1f}% on {d['val_episodes']} demos ({d['val_source']})"
+        if d["val_accuracy"] is not None
+        else ", no validation data"
+    )
+    typer.echo(
+        f"{out}: {variant} selector over {len(d['task_names'])} tasks, {d['demos']['episodes']} demos, "
+        f"{d['train_seconds']:.0f} s; train accuracy {100 * d['train_accuracy']:.1f}%{val_text}"
+    )
 
 
 @selector_app.command("score")
@@ -288,7 +315,7 @@ def train_cmd(
     pool: str = typer.Option(..., "--pool", help="Trajectory store to train on (its successful episodes)."),
     out: str = typer.Option(..., "--out", help="Folder for checkpoint-latest.pt and checkpoint-<step>.pt."),
     preset: str = typer.Option("cpu", "--preset", help="Policy config preset: cpu or paper (BAKU)."),
-    steps: Optional[int] = typer.Option(None, "--steps", help="Optimizer steps (default: the preset's)."),
+    steps: int | None = typer.Option(None, "--steps", help="Optimizer steps (default: the preset's)."),
     seed: int = typer.Option(0, "--seed", help="Seed for initialisation, batches and dropout."),
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/checkpoint-latest.pt."),
 ) -> None:
@@ -305,8 +332,12 @@ def train_cmd(
 def inspect(
     path: str = typer.Argument(..., help="Trajectory store: a local path or an fsspec URL."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
-    verify: bool = typer.Option(False, "--verify", help="Also read every byte of the store and check it "
-                                "against its checksum manifest; exit 1 on damage (or if it is not finished)."),
+    verify: bool = typer.Option(
+        False,
+        "--verify",
+        help="Also read every byte of the store and check it "
+        "against its checksum manifest; exit 1 on damage (or if it is not finished).",
+    ),
 ) -> None:
     """Summarise a trajectory store: counts, keys, size; with --verify, check all of it.
 
@@ -331,7 +362,9 @@ def import_replay(
     task_index: int = typer.Option(0, help="Task index recorded on every episode."),
     source: str = typer.Option("expert", help="expert, base or ema."),
     action_key: str = typer.Option("action", help="The data/ key holding actions."),
-    first_frame_key: Optional[str] = typer.Option(None, help="Image key for first frames (default: first uint8 image key)."),
+    first_frame_key: str | None = typer.Option(
+        None, help="Image key for first frames (default: first uint8 image key)."
+    ),
 ) -> None:
     """Import a diffusion_policy ReplayBuffer as a store.
 
@@ -340,9 +373,16 @@ def import_replay(
     from seil_core.store import import_replay_buffer
 
     with reported():
-        store = import_replay_buffer(src, out, task_index=task_index, task_name=task_name,
-                                     instruction=instruction, source=source, action_key=action_key,
-                                     first_frame_key=first_frame_key)
+        store = import_replay_buffer(
+            src,
+            out,
+            task_index=task_index,
+            task_name=task_name,
+            instruction=instruction,
+            source=source,
+            action_key=action_key,
+            first_frame_key=first_frame_key,
+        )
     typer.echo(f"{out}: {len(store)} episodes, {store.n_steps} steps, fingerprint {store.fingerprint}")
 
 
@@ -352,14 +392,14 @@ def rollout(
     policy: str = typer.Option(..., help=POLICY_HELP),
     ema: bool = typer.Option(False, "--ema", help="Roll out the checkpoint's EMA weights (M_aug)."),
     suite: str = typer.Option(..., help=SUITE_HELP),
-    tasks: Optional[str] = typer.Option(None, help=TASKS_HELP),
+    tasks: str | None = typer.Option(None, help=TASKS_HELP),
     episodes: int = typer.Option(25, min=1, help="Episodes per task (paper: 25 per model per round)."),
     eaug_magnitude: float = typer.Option(0.0, "--eaug-magnitude", min=0.0, max=0.2, help=EAUG_HELP),
-    perturb: Optional[float] = deprecated_alias("--perturb", min=0.0, max=0.2),
+    perturb: float | None = deprecated_alias("--perturb", min=0.0, max=0.2),
     workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
     round_: int = typer.Option(0, "--round", min=0, help="Evolution round recorded on every episode."),
     seed: int = typer.Option(0, min=0, help="Seed of the E_aug offsets."),
-    horizon: Optional[int] = typer.Option(None, min=1, help="Policy steps per episode (default: the suite's, 600)."),
+    horizon: int | None = typer.Option(None, min=1, help="Policy steps per episode (default: the suite's, 600)."),
     out: str = typer.Option(..., help="Trajectory store to write (every episode, success or not)."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
 ) -> None:
@@ -369,12 +409,25 @@ def rollout(
     eaug_magnitude = eaug_magnitude_of(eaug_magnitude, perturb, "--perturb")
     with reported(ValueError, FileExistsError, RuntimeError):
         with progress_bar(f"rollout {'EMA' if ema else policy if policy == 'expert' else 'base'}") as bar:
-            store = record_rollouts(policy, suite, ema=ema, tasks=parse_tasks(tasks), episodes=episodes,
-                                    eaug=_eaug(eaug_magnitude), round=round_, workers=workers, seed=seed,
-                                    out=out, horizon=horizon, overwrite=overwrite, progress=bar)
+            store = record_rollouts(
+                policy,
+                suite,
+                ema=ema,
+                tasks=parse_tasks(tasks),
+                episodes=episodes,
+                eaug=_eaug(eaug_magnitude),
+                round=round_,
+                workers=workers,
+                seed=seed,
+                out=out,
+                horizon=horizon,
+                overwrite=overwrite,
+                progress=bar,
+            )
     wins = sum(m.success for m in store.metas())
-    typer.echo(f"{out}: {len(store)} episodes ({wins} successes), {store.n_steps} steps, "
-               f"fingerprint {store.fingerprint}")
+    typer.echo(
+        f"{out}: {len(store)} episodes ({wins} successes), {store.n_steps} steps, fingerprint {store.fingerprint}"
+    )
 
 
 @app.command("eval")
@@ -382,17 +435,20 @@ def eval_(
     policy: str = typer.Option(..., help=POLICY_HELP),
     ema: bool = typer.Option(False, "--ema", help="Evaluate the checkpoint's EMA weights (M_aug)."),
     suite: str = typer.Option(..., help=SUITE_HELP),
-    tasks: Optional[str] = typer.Option(None, help=TASKS_HELP),
-    episodes: int = typer.Option(50, min=1, help="Episodes per task; episode j starts from official initial state j (LIBERO: 50)."),
-    eaug_magnitude: float = typer.Option(0.0, "--eaug-magnitude", min=0.0, max=0.2,
-                                         help=EAUG_HELP + " Robustness view, not LIBERO's protocol."),
-    perturb: Optional[float] = deprecated_alias("--perturb", min=0.0, max=0.2),
+    tasks: str | None = typer.Option(None, help=TASKS_HELP),
+    episodes: int = typer.Option(
+        50, min=1, help="Episodes per task; episode j starts from official initial state j (LIBERO: 50)."
+    ),
+    eaug_magnitude: float = typer.Option(
+        0.0, "--eaug-magnitude", min=0.0, max=0.2, help=EAUG_HELP + " Robustness view, not LIBERO's protocol."
+    ),
+    perturb: float | None = deprecated_alias("--perturb", min=0.0, max=0.2),
     videos: int = typer.Option(0, min=0, help="MP4s of the agentview camera of the first N episodes per task."),
-    video_dir: Optional[str] = typer.Option(None, help="Folder for videos (default: beside --out, or ./eval-videos)."),
+    video_dir: str | None = typer.Option(None, help="Folder for videos (default: beside --out, or ./eval-videos)."),
     workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
     seed: int = typer.Option(0, min=0, help="Seed of the E_aug offsets."),
-    horizon: Optional[int] = typer.Option(None, min=1, help="Override the suite's horizon (600): quick checks only."),
-    out: Optional[str] = typer.Option(None, help="Write the results as JSON here."),
+    horizon: int | None = typer.Option(None, min=1, help="Override the suite's horizon (600): quick checks only."),
+    out: str | None = typer.Option(None, help="Write the results as JSON here."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
 ) -> None:
     """Success rate per task and mean, by LIBERO's protocol (official initial states)."""
@@ -409,16 +465,33 @@ def eval_(
         video_dir = str(Path(out).with_suffix("")) + "-videos" if out else "eval-videos"
     with reported(ValueError, RuntimeError):
         with progress_bar(f"eval {'EMA' if ema else policy if policy == 'expert' else 'base'}") as bar:
-            results = evaluate(policy, suite, ema=ema, tasks=parse_tasks(tasks), episodes=episodes,
-                               eaug=_eaug(eaug_magnitude), workers=workers, videos=videos, video_dir=video_dir,
-                               seed=seed, horizon=horizon, progress=bar)
-    table = Table(title=f"{results['policy']} on {suite} ({results['initial_states']} initial states)",
-                  title_justify="left")
+            results = evaluate(
+                policy,
+                suite,
+                ema=ema,
+                tasks=parse_tasks(tasks),
+                episodes=episodes,
+                eaug=_eaug(eaug_magnitude),
+                workers=workers,
+                videos=videos,
+                video_dir=video_dir,
+                seed=seed,
+                horizon=horizon,
+                progress=bar,
+            )
+    table = Table(
+        title=f"{results['policy']} on {suite} ({results['initial_states']} initial states)", title_justify="left"
+    )
     for col in ("task", "name", "success", "SR %", "failures"):
         table.add_column(col, justify="left" if col in ("name", "failures") else "right")
     for t in results["tasks"]:
-        table.add_row(str(t["task_index"]), t["task_name"], f"{t['successes']}/{t['episodes']}",
-                      f"{100 * t['success_rate']:.1f}", ", ".join(f"{k} {n}" for k, n in t["failures"].items()))
+        table.add_row(
+            str(t["task_index"]),
+            t["task_name"],
+            f"{t['successes']}/{t['episodes']}",
+            f"{100 * t['success_rate']:.1f}",
+            ", ".join(f"{k} {n}" for k, n in t["failures"].items()),
+        )
     table.add_row("", "mean", "", f"{100 * results['mean_success_rate']:.1f}", "")
     Console().print(table)
     if out:
@@ -434,12 +507,17 @@ def demos(
     suite: str = typer.Option(..., help=SUITE_HELP),
     shots: int = typer.Option(..., min=1, help="Successful expert demos per task (N in the paper: 1, 2, 4, 8)."),
     out: Path = typer.Option(..., help="Output trajectory store (a folder)."),
-    tasks: Optional[str] = typer.Option(None, help="Comma-separated task indices or names (default: all ten)."),
-    obs: str = typer.Option("state", help="Observation mode: 'state' (proprio + object poses) or 'rgb' (cameras + proprio)."),
+    tasks: str | None = typer.Option(None, help="Comma-separated task indices or names (default: all ten)."),
+    obs: str = typer.Option(
+        "state", help="Observation mode: 'state' (proprio + object poses) or 'rgb' (cameras + proprio)."
+    ),
     image_size: int = typer.Option(128, help="Camera resolution in rgb mode (pixels)."),
-    eaug_magnitude: float = typer.Option(0.0, "--eaug-magnitude",
-                                         help="E_aug magnitude in metres for the demos' initial states (0: official states only)."),
-    eaug: Optional[float] = deprecated_alias("--eaug"),
+    eaug_magnitude: float = typer.Option(
+        0.0,
+        "--eaug-magnitude",
+        help="E_aug magnitude in metres for the demos' initial states (0: official states only).",
+    ),
+    eaug: float | None = deprecated_alias("--eaug"),
     seed: int = typer.Option(0, help="Seed for E_aug offsets."),
     workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
@@ -453,9 +531,17 @@ def demos(
     console = Console(stderr=True)
     with reported(ValueError, FileExistsError):
         store = generate_demos(
-            suite, shots, out, tasks=parse_tasks(tasks), obs=obs, image_size=image_size,
-            eaug=_eaug(eaug_magnitude), seed=seed, workers=workers,
-            overwrite=overwrite, progress=lambda msg: console.print(f"[dim]{msg}[/dim]"),
+            suite,
+            shots,
+            out,
+            tasks=parse_tasks(tasks),
+            obs=obs,
+            image_size=image_size,
+            eaug=_eaug(eaug_magnitude),
+            seed=seed,
+            workers=workers,
+            overwrite=overwrite,
+            progress=lambda msg: console.print(f"[dim]{msg}[/dim]"),
         )
     console.print(f"wrote {len(store)} expert demos ({store.n_steps} steps) to {out}")
 
@@ -465,15 +551,20 @@ def import_libero_cmd(
     files: list[Path] = typer.Argument(..., help="Official LIBERO HDF5 demo files (one per task)."),
     shots: int = typer.Option(..., min=1, help="Demos per task, spread evenly over each file."),
     out: Path = typer.Option(..., help="Output trajectory store."),
-    obs: str = typer.Option("rgb", help="'rgb': copy the recorded cameras + proprio; 'state': replay the recorded sim states to compute state observations."),
+    obs: str = typer.Option(
+        "rgb",
+        help="'rgb': copy the recorded cameras + proprio; 'state': replay the recorded sim states to compute "
+        "state observations.",
+    ),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
 ) -> None:
     """Convert official LIBERO HDF5 demos into a trajectory store (source: expert)."""
     from seil_core.libero_import import import_libero
 
     with reported(ValueError):
-        store = import_libero(files, out, shots=shots, obs=obs, overwrite=overwrite,
-                              progress=lambda msg: typer.echo(msg, err=True))
+        store = import_libero(
+            files, out, shots=shots, obs=obs, overwrite=overwrite, progress=lambda msg: typer.echo(msg, err=True)
+        )
     typer.echo(f"imported {len(store)} demos ({store.n_steps} steps) into {out}")
 
 
@@ -481,9 +572,13 @@ def import_libero_cmd(
 @app.command("evolve")
 def evolve_cmd(
     config: Path = typer.Option(..., help="Run config YAML (see configs/)."),
-    name: Optional[str] = typer.Option(None, help="Run name: artifacts go to ROOT/runs/NAME (default: the config's file name)."),
+    name: str | None = typer.Option(
+        None, help="Run name: artifacts go to ROOT/runs/NAME (default: the config's file name)."
+    ),
     root: str = typer.Option("artifacts", help="Artifact root folder (local or a shared mount)."),
-    dask_address: Optional[str] = typer.Option(None, help="Run the rounds' stages on a Dask cluster (tcp://HOST:PORT; see deploy/README.md)."),
+    dask_address: str | None = typer.Option(
+        None, help="Run the rounds' stages on a Dask cluster (tcp://HOST:PORT; see deploy/README.md)."
+    ),
     dask_local: int = typer.Option(0, help="Run the rounds' stages on a local Dask cluster of N worker processes."),
 ) -> None:
     """Run a SEIL evolution locally; re-running the same command resumes it.
@@ -495,8 +590,11 @@ def evolve_cmd(
     with reported():
         cfg = RunConfig.from_yaml(config)
     if "://" in root and not root.startswith("file://"):
-        fail(f"--root {root}: evolve needs a folder (local or a shared mount); object-store "
-             "roots work for stores (seil_core.artifacts) but not yet for runs", BAD_INPUT)
+        fail(
+            f"--root {root}: evolve needs a folder (local or a shared mount); object-store "
+            "roots work for stores (seil_core.artifacts) but not yet for runs",
+            BAD_INPUT,
+        )
     prefect_env(root)
     exit_on_sigterm()
     from flows.evolve import evolve
@@ -506,19 +604,26 @@ def evolve_cmd(
     typer.echo("")
     for r in summary["rounds"]:
         cached = [s for s, v in r["stages"].items() if v["cached"]]
-        typer.echo(f"round {r['round']}: SR base {100 * r['success_rate']['base']:.1f}%  "
-                   f"EMA {100 * r['success_rate']['ema']:.1f}%"
-                   + (f"  (cached: {', '.join(cached)})" if cached else ""))
-    typer.echo(f"run folder: {summary['run_dir']}  wall {summary['wall_seconds']:.0f} s  "
-               f"Prefect share {100 * summary['prefect_share']:.1f}%")
+        typer.echo(
+            f"round {r['round']}: SR base {100 * r['success_rate']['base']:.1f}%  "
+            f"EMA {100 * r['success_rate']['ema']:.1f}%" + (f"  (cached: {', '.join(cached)})" if cached else "")
+        )
+    typer.echo(
+        f"run folder: {summary['run_dir']}  wall {summary['wall_seconds']:.0f} s  "
+        f"Prefect share {100 * summary['prefect_share']:.1f}%"
+    )
 
 
 @app.command("sweep")
 def sweep_cmd(
     config: Path = typer.Option(..., help="Sweep config YAML (see configs/sweeps/)."),
     root: str = typer.Option("artifacts", help="Artifact root folder."),
-    seeds: Optional[list[int]] = typer.Option(None, "--seed", help="Run only this seed (repeatable); default: all of the sweep's."),
-    suites: Optional[list[str]] = typer.Option(None, "--suite", help="Run only this suite (repeatable); default: all of the sweep's."),
+    seeds: list[int] | None = typer.Option(
+        None, "--seed", help="Run only this seed (repeatable); default: all of the sweep's."
+    ),
+    suites: list[str] | None = typer.Option(
+        None, "--suite", help="Run only this suite (repeatable); default: all of the sweep's."
+    ),
     dry_run: bool = typer.Option(False, help="List the runs and whether each is finished, run nothing."),
 ) -> None:
     """Run a sweep: the product of suites x shots x ablation rows x seeds, each an evolve run with its
@@ -528,12 +633,16 @@ def sweep_cmd(
 
     with reported():
         _, runs = load_sweep(config)
-    for what, asked, valid in (("--seed", seeds, sorted({r.seed for r in runs})),
-                               ("--suite", suites, list(dict.fromkeys(r.suite for r in runs)))):
+    for what, asked, valid in (
+        ("--seed", seeds, sorted({r.seed for r in runs})),
+        ("--suite", suites, list(dict.fromkeys(r.suite for r in runs))),
+    ):
         bad = [a for a in asked or [] if a not in valid]
         if bad:
-            fail(f"{what} {', '.join(map(str, bad))}: not in {config} (its values: "
-                 f"{', '.join(map(str, valid))})", BAD_INPUT)
+            fail(
+                f"{what} {', '.join(map(str, bad))}: not in {config} (its values: {', '.join(map(str, valid))})",
+                BAD_INPUT,
+            )
     if dry_run:
         from seil_core.artifacts import ArtifactRoot
 
@@ -541,10 +650,23 @@ def sweep_cmd(
         for r in runs:
             done = finished(Path(artifacts.run_dir(r.run)), r.config)
             skipped = not_selected(r, seeds, suites)
-            state = ("finished" if done else f"not run ({' and '.join(skipped)} not selected)" if skipped
-                     else "to run" if done is False else "to rerun")
-            typer.echo(f"{state:<8}  {r.run}"
-                       + ("  (finished by other stage code; only changed stages recompute)" if done is None and not skipped else ""))
+            state = (
+                "finished"
+                if done
+                else f"not run ({' and '.join(skipped)} not selected)"
+                if skipped
+                else "to run"
+                if done is False
+                else "to rerun"
+            )
+            typer.echo(
+                f"{state:<8}  {r.run}"
+                + (
+                    "  (finished by other stage code; only changed stages recompute)"
+                    if done is None and not skipped
+                    else ""
+                )
+            )
         return
     prefect_env(root)
     exit_on_sigterm()
@@ -555,15 +677,17 @@ def sweep_cmd(
     typer.echo("")
     for entry in record["runs"]:
         typer.echo(f"{entry['status']:<10.10}  {entry['run']}")
-    typer.echo(f"sweep record: {Path(root) / 'sweeps' / record['name'] / 'sweep.json'}  "
-               f"(tables: seil report {Path(root) / 'sweeps' / record['name']})")
+    typer.echo(
+        f"sweep record: {Path(root) / 'sweeps' / record['name'] / 'sweep.json'}  "
+        f"(tables: seil report {Path(root) / 'sweeps' / record['name']})"
+    )
 
 
 @app.command("serve")
 def serve_cmd(
     port: int = typer.Option(4200, help="Port of the Prefect server (UI at http://127.0.0.1:PORT)."),
     config: Path = typer.Option(Path("configs/demo.yaml"), help="Default parameters of the evolve deployment."),
-    cron: Optional[str] = typer.Option(None, help="Schedule the evolve deployment, e.g. '0 2 * * *' (nightly)."),
+    cron: str | None = typer.Option(None, help="Schedule the evolve deployment, e.g. '0 2 * * *' (nightly)."),
     root: str = typer.Option("artifacts", help="Artifact root (PREFECT_HOME lives under it)."),
 ) -> None:
     """Start a Prefect server on 127.0.0.1 and serve the evolve, eval and demos deployments."""
@@ -589,8 +713,15 @@ def serve_cmd(
 
 @app.command("report")
 def report_cmd(
-    folder: Path = typer.Argument(..., help="A run folder (ROOT/runs/NAME, with summary.json) or a sweep folder (ROOT/sweeps/NAME, with sweep.json)."),
-    out: Optional[Path] = typer.Option(None, help="Folder for report.md, the CSVs and the plots (default: FOLDER itself; a run's own report.md is replaced by this fuller one)."),
+    folder: Path = typer.Argument(
+        ...,
+        help="A run folder (ROOT/runs/NAME, with summary.json) or a sweep folder (ROOT/sweeps/NAME, with sweep.json).",
+    ),
+    out: Path | None = typer.Option(
+        None,
+        help="Folder for report.md, the CSVs and the plots (default: FOLDER itself; a run's own report.md is "
+        "replaced by this fuller one).",
+    ),
 ) -> None:
     """Tables of finished runs: Table I (baseline vs SEIL per suite and shot), the ablation rows round
     by round, per-round success rates, time per stage; the same as CSV, and SR-per-round plots.

@@ -10,14 +10,16 @@ round, records demonstrations with pi_k and its EMA copy and grows pool_{k+1} (w
 the control, pool_{k+1} is pool_k). The selector is trained
 once per run on the expert demos. Every artifact lives under `<root>/runs/<name>/`.
 """
+
 from __future__ import annotations
 
 import json
 import os
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator, Optional
+from typing import Any
 
 import yaml
 from prefect import flow, get_run_logger
@@ -53,7 +55,7 @@ def _no_daemon_workers() -> None:
 
 
 @contextmanager
-def dask_cluster(address: Optional[str] = None, local_workers: int = 0) -> Iterator[Optional[str]]:
+def dask_cluster(address: str | None = None, local_workers: int = 0) -> Iterator[str | None]:
     """The scheduler address the rounds' stages go to: `address` (a running cluster whose `dask
     worker`s were started with DASK_DISTRIBUTED__WORKER__DAEMON=False, see deploy/README.md), a
     LocalCluster of `local_workers` single-threaded worker processes for the whole run, or None
@@ -70,8 +72,10 @@ def dask_cluster(address: Optional[str] = None, local_workers: int = 0) -> Itera
         with Client(address, timeout=30) as client:
             daemonic = {w: d for w, d in client.run(_is_daemon).items() if d}
         if daemonic:
-            raise RuntimeError(f"Dask workers {sorted(daemonic)} are daemonic and cannot start simulator "
-                               f"processes: start them with {DASK_DAEMON_ENV}=False")
+            raise RuntimeError(
+                f"Dask workers {sorted(daemonic)} are daemonic and cannot start simulator "
+                f"processes: start them with {DASK_DAEMON_ENV}=False"
+            )
         yield address
         return
     # The workers report their task runs to this process's API: without PREFECT_API_URL that is the
@@ -86,8 +90,9 @@ def dask_cluster(address: Optional[str] = None, local_workers: int = 0) -> Itera
         server.start()
         os.environ["PREFECT_API_URL"] = server.api_url
     try:
-        with LocalCluster(n_workers=local_workers, threads_per_worker=1, processes=True,
-                          dashboard_address=None) as cluster:
+        with LocalCluster(
+            n_workers=local_workers, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster:
             yield cluster.scheduler_address
     finally:
         if saved is None:
@@ -102,7 +107,7 @@ def _is_daemon() -> bool:
     return multiprocessing.current_process().daemon
 
 
-def round_task_runner(dask_address: Optional[str] = None):
+def round_task_runner(dask_address: str | None = None):
     """The round flow's task runner: two threads (each stage starts its own worker processes), or
     Dask at `dask_address` (each stage task runs on a Dask worker and starts its processes there)."""
     if not dask_address:
@@ -115,8 +120,14 @@ def round_task_runner(dask_address: Optional[str] = None):
 def _stage_record(artifact: Artifact, cached: bool) -> dict[str, Any]:
     """A stage's line in the run summary: cached (Prefect), reused (copied from another run) or
     computed, with its body's start and duration."""
-    return {"cached": cached, "reused_from": artifact.reused_from, "seconds": artifact.seconds,
-            "started": artifact.started, "info": artifact.info, "path": artifact.path}
+    return {
+        "cached": cached,
+        "reused_from": artifact.reused_from,
+        "seconds": artifact.seconds,
+        "started": artifact.started,
+        "info": artifact.info,
+        "path": artifact.path,
+    }
 
 
 def _result(future) -> tuple[Artifact, bool]:
@@ -125,31 +136,67 @@ def _result(future) -> tuple[Artifact, bool]:
 
 
 @flow(name="seil-round", task_runner=ThreadPoolTaskRunner(max_workers=2), log_prints=True)
-def round_flow(cfg: RunConfig, run_dir: str, round_index: int, pool: Artifact, selector: Artifact | None,
-               history: list[float], index: Optional[str] = None) -> dict[str, Any]:
+def round_flow(
+    cfg: RunConfig,
+    run_dir: str,
+    round_index: int,
+    pool: Artifact,
+    selector: Artifact | None,
+    history: list[float],
+    index: str | None = None,
+) -> dict[str, Any]:
     """One round: train, evaluate, and (unless the run stops here) record, select and merge."""
     with interrupt_stages_on_exit():  # a stop must not wait for the stages running in the threads
         return _round(cfg, run_dir, round_index, pool, selector, history, index)
 
 
-def _round(cfg: RunConfig, run_dir: str, round_index: int, pool: Artifact, selector: Artifact | None,
-           history: list[float], index: Optional[str]) -> dict[str, Any]:
+def _round(
+    cfg: RunConfig,
+    run_dir: str,
+    round_index: int,
+    pool: Artifact,
+    selector: Artifact | None,
+    history: list[float],
+    index: str | None,
+) -> dict[str, Any]:
     logger = get_run_logger()
     rd = Path(run_dir) / f"round-{round_index:03d}"
     stages: dict[str, dict] = {}
 
     def note(name: str, artifact: Artifact, cached: bool) -> Artifact:
         stages[name] = _stage_record(artifact, cached)
-        logger.info(f"round {round_index} {name}: {'cached' if cached else f'{artifact.seconds:.1f} s'} {artifact.info}"
-                    + (f" (copied from {artifact.reused_from})" if artifact.reused_from else ""))
+        logger.info(
+            f"round {round_index} {name}: {'cached' if cached else f'{artifact.seconds:.1f} s'} {artifact.info}"
+            + (f" (copied from {artifact.reused_from})" if artifact.reused_from else "")
+        )
         return artifact
 
-    policy = note("train-policy", *_result(run_stage(
-        "train-policy", cfg, rd / "policy", label=f"train-policy r{round_index}", params={"round": round_index},
-        inputs={"pool": pool}, index=index)))
-    evals = {m: run_stage("evaluate", cfg, rd / f"eval-{m}.json", label=f"evaluate-{m} r{round_index}",
-                          params={"model": m, "round": round_index}, inputs={"policy": policy}, index=index)
-             for m in MODELS}
+    policy = note(
+        "train-policy",
+        *_result(
+            run_stage(
+                "train-policy",
+                cfg,
+                rd / "policy",
+                label=f"train-policy r{round_index}",
+                params={"round": round_index},
+                inputs={"pool": pool},
+                index=index,
+            )
+        ),
+    )
+    evals = {
+        m: run_stage(
+            "evaluate",
+            cfg,
+            rd / f"eval-{m}.json",
+            label=f"evaluate-{m} r{round_index}",
+            params={"model": m, "round": round_index},
+            inputs={"policy": policy},
+            index=index,
+        )
+        for m in MODELS
+    }
     views = {m: note(f"evaluate-{m}", *_result(f)).info for m, f in evals.items()}
     sr = {m: v["official"] for m, v in views.items()}
     sr_perturbed = {m: v["perturbed"] for m, v in views.items()} if "perturbed" in views["base"] else None
@@ -167,27 +214,75 @@ def _round(cfg: RunConfig, run_dir: str, round_index: int, pool: Artifact, selec
         next_pool = pool
     elif not stop:
         models = MODELS if cfg.maug else ("base",)
-        records = {m: run_stage("record", cfg, rd / f"rollouts-{m}.zarr", label=f"record-{m} r{round_index}",
-                                params={"model": m, "round": round_index}, inputs={"policy": policy}, index=index)
-                   for m in models}
+        records = {
+            m: run_stage(
+                "record",
+                cfg,
+                rd / f"rollouts-{m}.zarr",
+                label=f"record-{m} r{round_index}",
+                params={"model": m, "round": round_index},
+                inputs={"policy": policy},
+                index=index,
+            )
+            for m in models
+        }
         recorded = {f"rollouts_{m}": note(f"record-{m}", *_result(f)) for m, f in records.items()}
-        selected = note("select", *_result(run_stage(
-            "select", cfg, rd / "selected.zarr", label=f"select r{round_index}", params={"round": round_index},
-            inputs={"selector": selector, **recorded}, index=index)))
-        next_pool = note("merge-pool", *_result(run_stage(
-            "merge-pool", cfg, rd / "pool.zarr", label=f"merge-pool r{round_index}",
-            inputs={"pool": pool, "selected": selected}, index=index)))
-    say(f"round {round_index}: success rate base {sr['base']:.1%}  EMA {sr['ema']:.1%}"
-          + ("" if sr_perturbed is None else
-             f"  (official states + offsets: base {sr_perturbed['base']:.1%}  EMA {sr_perturbed['ema']:.1%})")
-          + ("" if next_pool is None else f"  pool -> {next_pool.info.get('episodes')} episodes"))
-    return {"round": round_index, "success_rate": sr, "success_rate_perturbed": sr_perturbed, "per_task": per_task,
-            "per_task_perturbed": per_task_perturbed, "pool": next_pool, "stopped": stop, "stages": stages}
+        selected = note(
+            "select",
+            *_result(
+                run_stage(
+                    "select",
+                    cfg,
+                    rd / "selected.zarr",
+                    label=f"select r{round_index}",
+                    params={"round": round_index},
+                    inputs={"selector": selector, **recorded},
+                    index=index,
+                )
+            ),
+        )
+        next_pool = note(
+            "merge-pool",
+            *_result(
+                run_stage(
+                    "merge-pool",
+                    cfg,
+                    rd / "pool.zarr",
+                    label=f"merge-pool r{round_index}",
+                    inputs={"pool": pool, "selected": selected},
+                    index=index,
+                )
+            ),
+        )
+    say(
+        f"round {round_index}: success rate base {sr['base']:.1%}  EMA {sr['ema']:.1%}"
+        + (
+            ""
+            if sr_perturbed is None
+            else f"  (official states + offsets: base {sr_perturbed['base']:.1%}  EMA {sr_perturbed['ema']:.1%})"
+        )
+        + ("" if next_pool is None else f"  pool -> {next_pool.info.get('episodes')} episodes")
+    )
+    return {
+        "round": round_index,
+        "success_rate": sr,
+        "success_rate_perturbed": sr_perturbed,
+        "per_task": per_task,
+        "per_task_perturbed": per_task_perturbed,
+        "pool": next_pool,
+        "stopped": stop,
+        "stages": stages,
+    }
 
 
 @flow(name="seil-evolve", flow_run_name="evolve-{name}", log_prints=True)
-def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts", dask_address: Optional[str] = None,
-           dask_local: int = 0) -> dict[str, Any]:
+def evolve(
+    config: RunConfig,
+    name: str = "demo",
+    root: str = "artifacts",
+    dask_address: str | None = None,
+    dask_local: int = 0,
+) -> dict[str, Any]:
     """A whole SEIL run: expert demos, the selector, then rounds until the limit or saturation.
     With `dask_address` (tcp://HOST:PORT) or `dask_local` (N worker processes) the rounds' stages
     run on a Dask cluster (every worker must see `root`); otherwise in threads here."""
@@ -203,34 +298,56 @@ def evolve(config: RunConfig, name: str = "demo", root: str = "artifacts", dask_
         return _evolve(config, name, t0, run_dir, index, dask_address, dask_local)
 
 
-def _evolve(config: RunConfig, name: str, t0: float, run_dir: Path, index: Optional[str],
-            dask_address: Optional[str], dask_local: int) -> dict[str, Any]:
+def _evolve(
+    config: RunConfig,
+    name: str,
+    t0: float,
+    run_dir: Path,
+    index: str | None,
+    dask_address: str | None,
+    dask_local: int,
+) -> dict[str, Any]:
     stages: dict[str, dict] = {}
-    demos, cached = _result(run_stage("expert-demos", config, run_dir / "demos.zarr", label="expert-demos",
-                                      index=index))
+    demos, cached = _result(
+        run_stage("expert-demos", config, run_dir / "demos.zarr", label="expert-demos", index=index)
+    )
     stages["expert-demos"] = _stage_record(demos, cached)
     selector = None
     if config.use_selector and config.rounds > 0 and config.grow_pool:
-        selector, cached = _result(run_stage("train-selector", config, run_dir / "selector",
-                                             label="train-selector", inputs={"demos": demos}, index=index))
+        selector, cached = _result(
+            run_stage(
+                "train-selector",
+                config,
+                run_dir / "selector",
+                label="train-selector",
+                inputs={"demos": demos},
+                index=index,
+            )
+        )
         stages["train-selector"] = _stage_record(selector, cached)
 
     pool, history, rounds = demos, [], []
     with dask_cluster(dask_address, dask_local) as address:
         for round_index in range(config.rounds + 1):
-            result = round_flow.with_options(flow_run_name=f"{name}-round-{round_index:03d}",
-                                             task_runner=round_task_runner(address))(
-                config, str(run_dir), round_index, pool, selector, history, index)
+            result = round_flow.with_options(
+                flow_run_name=f"{name}-round-{round_index:03d}", task_runner=round_task_runner(address)
+            )(config, str(run_dir), round_index, pool, selector, history, index)
             rounds.append(result)
             history.append(result["success_rate"]["base"])
             if result["stopped"]:
                 break
             pool = result["pool"]
 
-    summary = {"name": name, "run_dir": str(run_dir), "config": config.model_dump(),
-               "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
-               "run_stages": stages, "started": t0, "wall_seconds": time.time() - t0,
-               "code": stages_code()}  # the stages' code: a sweep re-runs a run finished by other code
+    summary = {
+        "name": name,
+        "run_dir": str(run_dir),
+        "config": config.model_dump(),
+        "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
+        "run_stages": stages,
+        "started": t0,
+        "wall_seconds": time.time() - t0,
+        "code": stages_code(),
+    }  # the stages' code: a sweep re-runs a run finished by other code
     from flows.report import publish
 
     publish(summary, run_dir)

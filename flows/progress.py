@@ -17,13 +17,15 @@ redrawing the live line) and in the run's log when inside a flow or task run.
 callbacks); reporting is no part of any stage key: it changes what a user sees, never what a stage
 computes.
 """
+
 from __future__ import annotations
 
 import shutil
 import sys
 import threading
 import time
-from typing import Any, Callable, TextIO
+from collections.abc import Callable
+from typing import Any, TextIO
 
 # A run log handler and the UI see INFO records; the CLI keeps the console at WARNING (flows/cli.py
 # prefect_env), so a line reaches the terminal once, from here.
@@ -79,7 +81,7 @@ class _Terminal:
         if self.live:
             width = max(20, shutil.get_terminal_size((120, 20)).columns - 1)
             text = " | ".join(p.status() for p in self.live)
-            self.stream.write(text if len(text) <= width else text[:width - 3] + "...")
+            self.stream.write(text if len(text) <= width else text[: width - 3] + "...")
             self.shown = True
         self.stream.flush()
 
@@ -133,15 +135,22 @@ class Progress:
     past it (the demo generator's next wave of episodes) comes back to the live line. `close()`
     ends it for good. Never raises into the loop."""
 
-    fraction = 0.1           # not a TTY: a line when another 10 % is done ...
-    max_interval = 30.0      # ... or this many seconds went by (with something new done) ...
-    min_interval = 10.0      # ... but never more often than this (the last line excepted)
-    draw_interval = 0.1      # TTY: at most this often a redraw
+    fraction = 0.1  # not a TTY: a line when another 10 % is done ...
+    max_interval = 30.0  # ... or this many seconds went by (with something new done) ...
+    min_interval = 10.0  # ... but never more often than this (the last line excepted)
+    draw_interval = 0.1  # TTY: at most this often a redraw
     artifact_interval = 2.0  # Prefect: at most this often an artifact update (and the last)
     clock = staticmethod(time.monotonic)
 
-    def __init__(self, label: str, total: int | None = None, *, unit: str = "episodes",
-                 stream: TextIO | None = None, prefect: bool = True):
+    def __init__(
+        self,
+        label: str,
+        total: int | None = None,
+        *,
+        unit: str = "episodes",
+        stream: TextIO | None = None,
+        prefect: bool = True,
+    ):
         self.label, self.total, self.unit = label, total, unit
         self.done, self.successes, self.lost, self.loss = 0, 0, 0, None
         self._stream = stream
@@ -149,8 +158,8 @@ class Progress:
         self._line_at, self._line_done = self.t0, 0
         self._drawn_at = 0.0
         self._artifact_at = 0.0
-        self.closed = False   # at its total (or closed)
-        self._ended = False   # closed: no more updates
+        self.closed = False  # at its total (or closed)
+        self._ended = False  # closed: no more updates
         self._logger = run_logger() if prefect else None
         self._artifact = None
         if self._logger is not None:
@@ -189,8 +198,15 @@ class Progress:
             text += f", loss {self.loss:.4f}"
         return text
 
-    def update(self, done: int, total: int | None = None, *, successes: int | None = None,
-               lost: int | None = None, loss: float | None = None) -> None:
+    def update(
+        self,
+        done: int,
+        total: int | None = None,
+        *,
+        successes: int | None = None,
+        lost: int | None = None,
+        loss: float | None = None,
+    ) -> None:
         try:
             if self._ended or (self.closed and done <= self.done):
                 return

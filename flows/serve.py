@@ -9,6 +9,7 @@ Deployments (flow/deployment):
 The process serving them runs each triggered flow run in a subprocess (Prefect's `serve`), so a
 crashed run never takes the server down, and a UI "Retry" resumes from the cached stages.
 """
+
 from __future__ import annotations
 
 import os
@@ -18,7 +19,6 @@ import sys
 import time
 import urllib.request
 from pathlib import Path
-from typing import Optional
 
 from prefect import flow
 
@@ -28,29 +28,51 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @flow(name="seil-eval", log_prints=True)
-def eval_flow(policy: str, suite: str = "libero_object", ema: bool = False, tasks: Optional[list[int]] = None,
-              episodes: int = 50, eaug_magnitude: float = 0.0, workers: int = 2, out: Optional[str] = None) -> dict:
+def eval_flow(
+    policy: str,
+    suite: str = "libero_object",
+    ema: bool = False,
+    tasks: list[int] | None = None,
+    episodes: int = 50,
+    eaug_magnitude: float = 0.0,
+    workers: int = 2,
+    out: str | None = None,
+) -> dict:
     """Success rate of a checkpoint on a suite's official initial states (optionally E_aug-perturbed)."""
     from envs.eaug import EAug
     from seil_core.evaluate import evaluate, write_results
 
-    result = evaluate(policy, suite, ema=ema, tasks=tasks, episodes=episodes,
-                      eaug=EAug(magnitude=eaug_magnitude) if eaug_magnitude > 0 else None, workers=workers)
+    result = evaluate(
+        policy,
+        suite,
+        ema=ema,
+        tasks=tasks,
+        episodes=episodes,
+        eaug=EAug(magnitude=eaug_magnitude) if eaug_magnitude > 0 else None,
+        workers=workers,
+    )
     if out:
         write_results(result, out)
     print(f"{suite}: mean success rate {100 * result['mean_success_rate']:.1f}%")
-    return {"mean_success_rate": result["mean_success_rate"],
-            "tasks": {t["task_name"]: t["success_rate"] for t in result["tasks"]}}
+    return {
+        "mean_success_rate": result["mean_success_rate"],
+        "tasks": {t["task_name"]: t["success_rate"] for t in result["tasks"]},
+    }
 
 
 @flow(name="seil-demos", log_prints=True)
-def demos_flow(suite: str = "libero_object", shots: int = 1, out: str = "artifacts/demos/libero_object-1shot",
-               tasks: Optional[list[int]] = None, obs: str = "state", workers: int = 2) -> dict:
+def demos_flow(
+    suite: str = "libero_object",
+    shots: int = 1,
+    out: str = "artifacts/demos/libero_object-1shot",
+    tasks: list[int] | None = None,
+    obs: str = "state",
+    workers: int = 2,
+) -> dict:
     """N successful scripted-expert demos per task into a trajectory store."""
     from seil_core.demos import generate_demos
 
-    store = generate_demos(suite, shots, out, tasks=tasks, obs=obs, workers=workers, overwrite=True,
-                           progress=print)
+    store = generate_demos(suite, shots, out, tasks=tasks, obs=obs, workers=workers, overwrite=True, progress=print)
     return {"episodes": len(store), "steps": store.n_steps, "path": out}
 
 
@@ -82,13 +104,17 @@ def start_server(port: int, log_path: Path) -> subprocess.Popen:
     log_path.parent.mkdir(parents=True, exist_ok=True)
     log = open(log_path, "ab")
     prefect_bin = Path(sys.executable).with_name("prefect")
-    proc = subprocess.Popen([str(prefect_bin), "server", "start", "--host", "127.0.0.1", "--port", str(port)],
-                            stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+    proc = subprocess.Popen(
+        [str(prefect_bin), "server", "start", "--host", "127.0.0.1", "--port", str(port)],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=os.environ.copy(),
+    )
     wait_healthy(f"http://127.0.0.1:{port}/api", proc=proc)
     return proc
 
 
-def deployments(default_config: RunConfig, cron: Optional[str] = None, root: str = "artifacts"):
+def deployments(default_config: RunConfig, cron: str | None = None, root: str = "artifacts"):
     """The deployments (evolve, sweep, eval, demos); `cron` schedules the evolve deployment (e.g.
     nightly); `root` is the evolve and sweep deployments' default artifact root (made absolute: runs
     start in their own process)."""
@@ -101,12 +127,20 @@ def deployments(default_config: RunConfig, cron: Optional[str] = None, root: str
         root = str(Path(root).resolve())
     evolve_params = {"config": default_config.model_dump(), "name": "ui-demo", "root": root}
     return [
-        evolve.to_deployment(name="evolve", parameters=evolve_params,
-                             schedules=[Cron(cron)] if cron else None,
-                             description="A SEIL evolution (Prefect form: the run config)."),
-        sweep.to_deployment(name="sweep", parameters={
-            "config_path": str(Path(__file__).resolve().parents[1] / "configs" / "sweeps" / "cpu-table1.yaml"),
-            "root": root}, description="A sweep of evolve runs (a config from configs/sweeps/)."),
+        evolve.to_deployment(
+            name="evolve",
+            parameters=evolve_params,
+            schedules=[Cron(cron)] if cron else None,
+            description="A SEIL evolution (Prefect form: the run config).",
+        ),
+        sweep.to_deployment(
+            name="sweep",
+            parameters={
+                "config_path": str(Path(__file__).resolve().parents[1] / "configs" / "sweeps" / "cpu-table1.yaml"),
+                "root": root,
+            },
+            description="A sweep of evolve runs (a config from configs/sweeps/).",
+        ),
         eval_flow.to_deployment(name="eval", description="Evaluate a checkpoint (LIBERO protocol)."),
         demos_flow.to_deployment(name="demos", description="Scripted-expert demos into a store."),
     ]

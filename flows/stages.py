@@ -5,6 +5,7 @@ Every stage body is a plain function `body(cfg, out, **inputs) -> Artifact info`
 computes the stage's cache key, checks the artifact already at its output path, and submits the
 Prefect task (refreshing Prefect's cache when that artifact is not exactly what the key promises).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -15,16 +16,30 @@ import json
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from prefect import task
 from prefect.futures import PrefectFuture
 
 from flows import progress as _reporting
-from flows.caching import (Artifact, Kind, StageKeyPolicy, code_closure, code_hash, copy_artifact, find_reusable,
-                           make_artifact, manifest_path, record_output, stage_key, valid_output, write_manifest)
+from flows.caching import (
+    Artifact,
+    Kind,
+    StageKeyPolicy,
+    code_closure,
+    code_hash,
+    copy_artifact,
+    find_reusable,
+    make_artifact,
+    manifest_path,
+    record_output,
+    stage_key,
+    valid_output,
+    write_manifest,
+)
 from seil_core.config import RunConfig
 
 
@@ -35,26 +50,45 @@ def demos_body(cfg: RunConfig, out: str) -> dict:
 
     if cfg.demos:
         src = open_finished(cfg.demos)
-        indices = [i for i, m in enumerate(src.metas()) if m.source == "expert" and m.success
-                   and (cfg.tasks is None or m.task_index in cfg.tasks)]
+        indices = [
+            i
+            for i, m in enumerate(src.metas())
+            if m.source == "expert" and m.success and (cfg.tasks is None or m.task_index in cfg.tasks)
+        ]
         if not indices:
             raise ValueError(f"{cfg.demos}: no successful expert episodes for tasks {cfg.tasks or 'all'}")
         store = write_subset(src, indices, out)
     else:
         from seil_core.demos import generate_demos
 
-        store = generate_demos(cfg.suite, cfg.shots, out, tasks=cfg.tasks, obs=cfg.obs,
-                               seed=cfg.seed, workers=cfg.workers, overwrite=True,
-                               on_episode=_progress("expert episodes"))
+        store = generate_demos(
+            cfg.suite,
+            cfg.shots,
+            out,
+            tasks=cfg.tasks,
+            obs=cfg.obs,
+            seed=cfg.seed,
+            workers=cfg.workers,
+            overwrite=True,
+            on_episode=_progress("expert episodes"),
+        )
     return {"episodes": len(store)}
 
 
 def train_body(cfg: RunConfig, out: str, pool: Artifact, round: int) -> dict:
     from seil_core.train import train
 
-    ckpt = train(pool.path, out, preset=cfg.preset, steps=cfg.train_steps, seed=cfg.seed + round,
-                 resume=True, progress=_progress("steps") or False,
-                 overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay}, threads=None if cfg.workers > 2 else 1)
+    ckpt = train(
+        pool.path,
+        out,
+        preset=cfg.preset,
+        steps=cfg.train_steps,
+        seed=cfg.seed + round,
+        resume=True,
+        progress=_progress("steps") or False,
+        overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay},
+        threads=None if cfg.workers > 2 else 1,
+    )
     return {"checkpoint": str(ckpt)}
 
 
@@ -63,11 +97,20 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
     from seil_core.rollout import record_rollouts
 
     store = record_rollouts(
-        _checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
-        episodes=cfg.rollouts_per_model, eaug=EAug(magnitude=cfg.eaug_magnitude) if cfg.eaug else None,
-        round=round, workers=_side_by_side_workers(cfg) if cfg.maug else cfg.workers,
+        _checkpoint(policy),
+        cfg.suite,
+        ema=model == "ema",
+        tasks=cfg.tasks,
+        episodes=cfg.rollouts_per_model,
+        eaug=EAug(magnitude=cfg.eaug_magnitude) if cfg.eaug else None,
+        round=round,
+        workers=_side_by_side_workers(cfg) if cfg.maug else cfg.workers,
         seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
-        out=out, horizon=cfg.horizon, overwrite=True, progress=_progress("episodes"))
+        out=out,
+        horizon=cfg.horizon,
+        overwrite=True,
+        progress=_progress("episodes"),
+    )
     metas = store.metas()
     return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
 
@@ -75,8 +118,9 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
 def selector_body(cfg: RunConfig, out: str, demos: Artifact) -> dict:
     from seil_core.selector import SelectorConfig, train_selector
 
-    train_selector(demos.path, out, SelectorConfig(variant=cfg.selector_variant, epochs=cfg.selector_epochs,
-                                                   seed=cfg.seed))
+    train_selector(
+        demos.path, out, SelectorConfig(variant=cfg.selector_variant, epochs=cfg.selector_epochs, seed=cfg.seed)
+    )
     return {}
 
 
@@ -118,11 +162,21 @@ def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int
     views = {"official": None}
     if cfg.eval_eaug_magnitude > 0:
         views["perturbed"] = EAug(magnitude=cfg.eval_eaug_magnitude)
-    result = {view: evaluate(_checkpoint(policy), cfg.suite, ema=model == "ema", tasks=cfg.tasks,
-                             episodes=cfg.eval_episodes, eaug=eaug, workers=_side_by_side_workers(cfg),
-                             seed=cfg.seed, horizon=cfg.horizon,
-                             progress=_progress("episodes", view if len(views) > 1 else ""))
-              for view, eaug in views.items()}
+    result = {
+        view: evaluate(
+            _checkpoint(policy),
+            cfg.suite,
+            ema=model == "ema",
+            tasks=cfg.tasks,
+            episodes=cfg.eval_episodes,
+            eaug=eaug,
+            workers=_side_by_side_workers(cfg),
+            seed=cfg.seed,
+            horizon=cfg.horizon,
+            progress=_progress("episodes", view if len(views) > 1 else ""),
+        )
+        for view, eaug in views.items()
+    }
     tmp = Path(out).with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(out)
@@ -168,7 +222,7 @@ class Stage:
     name: str
     kind: Kind
     body: Callable[..., dict]
-    fields: tuple[str, ...]               # the RunConfig fields it uses (its cache key)
+    fields: tuple[str, ...]  # the RunConfig fields it uses (its cache key)
 
     @property
     def modules(self) -> tuple[str, ...]:
@@ -182,15 +236,20 @@ class Stage:
 
 
 _EAUG = ("eaug", "eaug_magnitude")
-STAGES = {s.name: s for s in [
-    Stage("expert-demos", "store", demos_body, ("suite", "tasks", "shots", "demos", "obs", "seed")),
-    Stage("train-policy", "checkpoint", train_body, ("preset", "train_steps", "seed", "obs", "ema_decay")),
-    Stage("record", "store", record_body, ("suite", "tasks", "rollouts_per_model", *_EAUG, "seed", "horizon")),
-    Stage("train-selector", "selector", selector_body, ("selector_variant", "selector_epochs", "seed")),
-    Stage("select", "store", select_body, ("use_selector", "k", "scheme", "seed")),
-    Stage("merge-pool", "store", merge_body, ()),
-    Stage("evaluate", "json", eval_body, ("suite", "tasks", "eval_episodes", "eval_eaug_magnitude", "seed", "horizon")),
-]}
+STAGES = {
+    s.name: s
+    for s in [
+        Stage("expert-demos", "store", demos_body, ("suite", "tasks", "shots", "demos", "obs", "seed")),
+        Stage("train-policy", "checkpoint", train_body, ("preset", "train_steps", "seed", "obs", "ema_decay")),
+        Stage("record", "store", record_body, ("suite", "tasks", "rollouts_per_model", *_EAUG, "seed", "horizon")),
+        Stage("train-selector", "selector", selector_body, ("selector_variant", "selector_epochs", "seed")),
+        Stage("select", "store", select_body, ("use_selector", "k", "scheme", "seed")),
+        Stage("merge-pool", "store", merge_body, ()),
+        Stage(
+            "evaluate", "json", eval_body, ("suite", "tasks", "eval_episodes", "eval_eaug_magnitude", "seed", "horizon")
+        ),
+    ]
+}
 
 
 def stages_code() -> str:
@@ -200,8 +259,16 @@ def stages_code() -> str:
 
 
 @task(cache_policy=StageKeyPolicy(), persist_result=True)
-def stage_task(stage_name: str, key: str, cfg: RunConfig, out: str, params: dict, inputs: dict[str, Artifact | None],
-               index: str | None = None, label: str = "") -> Artifact:
+def stage_task(
+    stage_name: str,
+    key: str,
+    cfg: RunConfig,
+    out: str,
+    params: dict,
+    inputs: dict[str, Artifact | None],
+    index: str | None = None,
+    label: str = "",
+) -> Artifact:
     """One stage run. Prefect caches it on `key`; the body re-checks the output artifact first, so a
     stage whose artifact survived a crash is not recomputed even without Prefect's record. With an
     `index` (the root's stage index), an output another run made with the same key is copied."""
@@ -252,8 +319,10 @@ def interrupt_stages() -> list[str]:
     me = threading.get_ident()
     stopped = []
     for tid, label in list(_RUNNING.items()):
-        if tid != me and ctypes.pythonapi.PyThreadState_SetAsyncExc(
-                ctypes.c_ulong(tid), ctypes.py_object(StageInterrupted)) == 1:
+        if (
+            tid != me
+            and ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(tid), ctypes.py_object(StageInterrupted)) == 1
+        ):
             stopped.append(label)
     return stopped
 
@@ -296,9 +365,17 @@ def _clear_stale(out: Path, key: str) -> None:
     pending.write_text(key)
 
 
-def run_stage(stage_name: str, cfg: RunConfig, out: str | Path, *, label: str, params: dict | None = None,
-              inputs: dict[str, Artifact | None] | None = None, result_storage: Path | None = None,
-              index: str | Path | None = None) -> PrefectFuture:
+def run_stage(
+    stage_name: str,
+    cfg: RunConfig,
+    out: str | Path,
+    *,
+    label: str,
+    params: dict | None = None,
+    inputs: dict[str, Artifact | None] | None = None,
+    result_storage: Path | None = None,
+    index: str | Path | None = None,
+) -> PrefectFuture:
     """Submit one stage; returns its future (state name `Cached` when it was not recomputed).
     `index`: the artifact root's stage index, to reuse other runs' outputs of the same key."""
     stage = STAGES[stage_name]
@@ -310,5 +387,6 @@ def run_stage(stage_name: str, cfg: RunConfig, out: str | Path, *, label: str, p
     options: dict[str, Any] = {"name": stage_name, "task_run_name": label, "refresh_cache": fresh}
     if result_storage is not None:
         options["result_storage"] = result_storage
-    return stage_task.with_options(**options).submit(stage_name, key, cfg, str(out), params, inputs,
-                                                     None if index is None else str(index), label)
+    return stage_task.with_options(**options).submit(
+        stage_name, key, cfg, str(out), params, inputs, None if index is None else str(index), label
+    )

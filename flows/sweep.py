@@ -13,6 +13,7 @@ stages (the rows' common round 0, the schemes' common rollouts) through the stag
     artifacts/sweeps/<sweep>/sweep.json    the runs (suite, shots, row, seed, run folder, status)
     artifacts/runs/<sweep>-<suite>-<N>shot-<row>-seed<S>/   each run, as `seil evolve` makes it
 """
+
 from __future__ import annotations
 
 import itertools
@@ -20,7 +21,7 @@ import json
 import shutil
 import time
 from pathlib import Path
-from typing import Any, Literal, Optional, Union
+from typing import Any, Literal
 
 import pydantic
 import yaml
@@ -40,12 +41,15 @@ class SweepConfig(pydantic.BaseModel):
 
     base: str = pydantic.Field(..., description="Run config every run starts from (path, relative to the sweep file).")
     run: dict[str, Any] = pydantic.Field({}, description="RunConfig fields set for every run of the sweep.")
-    suites: Optional[list[Suite]] = pydantic.Field(None, description="Suites; null: the base config's.")
-    shots: Optional[list[int]] = pydantic.Field(None, description="Expert demos per task; null: the base config's.")
+    suites: list[Suite] | None = pydantic.Field(None, description="Suites; null: the base config's.")
+    shots: list[int] | None = pydantic.Field(None, description="Expert demos per task; null: the base config's.")
     seeds: list[int] = pydantic.Field([0], min_length=1, description="Seeds (each run's `seed`).")
-    rows: dict[str, Union[str, dict[str, Any]]] = pydantic.Field(
-        {"seil": {}}, min_length=1,
-        description="Ablation rows, in table order: name -> RunConfig overrides, or a config file whose own fields are.")
+    rows: dict[str, str | dict[str, Any]] = pydantic.Field(
+        {"seil": {}},
+        min_length=1,
+        description="Ablation rows, in table order: name -> RunConfig overrides, or a config file whose own "
+        "fields are.",
+    )
 
     @pydantic.field_validator("rows")
     @classmethod
@@ -85,15 +89,25 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, list[SweepRun]]:
     rows = {name: _row_overrides(path, name, row) for name, row in sweep.rows.items()}
     runs = []
     for seed, suite, shots, (row, overrides) in itertools.product(
-            sweep.seeds, sweep.suites or [base_cfg.suite], sweep.shots or [base_cfg.shots], rows.items()):
+        sweep.seeds, sweep.suites or [base_cfg.suite], sweep.shots or [base_cfg.shots], rows.items()
+    ):
         fields = {**base, **sweep.run, **overrides, "suite": suite, "shots": shots, "seed": seed}
         try:
             cfg = RunConfig.model_validate(fields)
         except pydantic.ValidationError as e:
-            raise ConfigError(f"{path}: row {row!r} ({suite}, {shots} shots, seed {seed}): "
-                              f"{format_validation_error(e)}") from e
-        runs.append(SweepRun(run=f"{sweep_name(path)}-{suite}-{shots}shot-{row}-seed{seed}", suite=suite,
-                             shots=shots, row=row, seed=seed, config=cfg))
+            raise ConfigError(
+                f"{path}: row {row!r} ({suite}, {shots} shots, seed {seed}): {format_validation_error(e)}"
+            ) from e
+        runs.append(
+            SweepRun(
+                run=f"{sweep_name(path)}-{suite}-{shots}shot-{row}-seed{seed}",
+                suite=suite,
+                shots=shots,
+                row=row,
+                seed=seed,
+                config=cfg,
+            )
+        )
     return sweep, runs
 
 
@@ -114,11 +128,14 @@ def sweep_name(path: str | Path) -> str:
     return Path(path).stem
 
 
-def not_selected(r: SweepRun, seeds: Optional[list[int]], suites: Optional[list[str]]) -> list[str]:
+def not_selected(r: SweepRun, seeds: list[int] | None, suites: list[str] | None) -> list[str]:
     """Which of the run's coordinates ("seed", "suite") the `--seed` / `--suite` choice leaves out
     (None: all of the sweep's); empty when the run is selected."""
-    return [what for what, keep in (("seed", seeds is None or r.seed in seeds),
-                                    ("suite", suites is None or r.suite in suites)) if not keep]
+    return [
+        what
+        for what, keep in (("seed", seeds is None or r.seed in seeds), ("suite", suites is None or r.suite in suites))
+        if not keep
+    ]
 
 
 def same_config(recorded: Any, cfg: RunConfig) -> bool:
@@ -153,8 +170,9 @@ def _sweep_run_name() -> str:
 
 
 @flow(name="seil-sweep", flow_run_name=_sweep_run_name, log_prints=True)
-def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] = None,
-          suites: Optional[list[str]] = None) -> dict[str, Any]:
+def sweep(
+    config_path: str, root: str = "artifacts", seeds: list[int] | None = None, suites: list[str] | None = None
+) -> dict[str, Any]:
     """Every run of the sweep at `config_path`, one after another (each stage already uses the
     machine's workers). `seeds`, `suites`: only these of the sweep's (the rest are listed as not run)."""
     from flows.evolve import evolve
@@ -165,11 +183,26 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
     artifacts = ArtifactRoot(root if "://" in root else str(Path(root).resolve()))
     folder = Path(artifacts.path("sweeps", name))
     folder.mkdir(parents=True, exist_ok=True)
-    record = {"name": name, "config_path": str(config_path), "config": cfg.model_dump(),
-              "rows": list(cfg.rows), "started": time.time(), "runs": []}
+    record = {
+        "name": name,
+        "config_path": str(config_path),
+        "config": cfg.model_dump(),
+        "rows": list(cfg.rows),
+        "started": time.time(),
+        "runs": [],
+    }
     for r in runs:
-        record["runs"].append({"run": r.run, "run_dir": artifacts.run_dir(r.run), "suite": r.suite,
-                               "shots": r.shots, "row": r.row, "seed": r.seed, "status": "pending"})
+        record["runs"].append(
+            {
+                "run": r.run,
+                "run_dir": artifacts.run_dir(r.run),
+                "suite": r.suite,
+                "shots": r.shots,
+                "row": r.row,
+                "seed": r.seed,
+                "status": "pending",
+            }
+        )
     write_json(folder / "sweep.json", record)
     for i, (r, entry) in enumerate(zip(runs, record["runs"]), 1):
         done = finished(Path(entry["run_dir"]), r.config)
@@ -180,14 +213,21 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
             continue
         skipped = not_selected(r, seeds, suites)
         if skipped:
-            entry["status"] = (f"not run ({' and '.join(skipped)} not selected)"
-                               + (" (finished by other code)" if done is None else ""))
+            entry["status"] = f"not run ({' and '.join(skipped)} not selected)" + (
+                " (finished by other code)" if done is None else ""
+            )
             write_json(folder / "sweep.json", record)
             continue
         entry["status"] = "running"
         write_json(folder / "sweep.json", record)
-        say(f"[{i}/{len(runs)}] {r.run}: {r.suite}, {r.shots} shot(s), row {r.row}, seed {r.seed}"
-            + (" (finished before by other stage code: resuming, only changed stages recompute)" if done is None else ""))
+        say(
+            f"[{i}/{len(runs)}] {r.run}: {r.suite}, {r.shots} shot(s), row {r.row}, seed {r.seed}"
+            + (
+                " (finished before by other stage code: resuming, only changed stages recompute)"
+                if done is None
+                else ""
+            )
+        )
         t0 = time.time()
         try:
             summary = evolve.with_options(flow_run_name=f"evolve-{r.run}")(r.config, name=r.run, root=root)
@@ -201,16 +241,22 @@ def sweep(config_path: str, root: str = "artifacts", seeds: Optional[list[int]] 
         else:
             last = summary["rounds"][-1]
             entry["status"] = "finished"
-            say(f"[{i}/{len(runs)}] {r.run}: round 0 SR {summary['rounds'][0]['success_rate']['base']:.1%} -> "
-                  f"round {last['round']} {last['success_rate']['base']:.1%} ({time.time() - t0:.0f} s)")
+            say(
+                f"[{i}/{len(runs)}] {r.run}: round 0 SR {summary['rounds'][0]['success_rate']['base']:.1%} -> "
+                f"round {last['round']} {last['success_rate']['base']:.1%} ({time.time() - t0:.0f} s)"
+            )
         write_json(folder / "sweep.json", record)
     record["wall_seconds"] = time.time() - record["started"]
     write_json(folder / "sweep.json", record)
     return record
 
 
-def committed(config_path: str | Path, results: str | Path = "results",
-              seeds: Optional[list[int]] = None, suites: Optional[list[str]] = None) -> bool:
+def committed(
+    config_path: str | Path,
+    results: str | Path = "results",
+    seeds: list[int] | None = None,
+    suites: list[str] | None = None,
+) -> bool:
     """True when every run of the sweep that `seeds` / `suites` select is in `results`/runs/,
     finished with its config by the current stage code (so re-making it would reproduce it)."""
     runs = [r for r in load_sweep(config_path)[1] if not not_selected(r, seeds, suites)]

@@ -5,4 +5,5 @@ errors (`seil_core.errors`: `SeilError`, re-exported from `envs.errors`, and `Po
 Plain Python + torch + zarr on the simulator layer `envs/`; no orchestration here (that is
 `flows/`, which with the `seil` command line sits on top; nothing here imports it: tests/test_layers.py).
 """
+
 __version__ = "0.1.0"

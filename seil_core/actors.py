@@ -13,13 +13,15 @@ Reference actors, for checking the pipeline (they are not learned policies):
 `resolve_policy` is the driver-side check before any worker starts: the checkpoint exists and
 loads, and the policy knows the suite, the tasks and the observation mode it is asked to run on.
 """
+
 from __future__ import annotations
 
 import collections
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -77,6 +79,7 @@ class ActorSpec:
     `policy` is a checkpoint path or "expert"; `factory` (a top-level callable, `factory(env) ->
     Actor`) overrides it for custom actors. `mtime_ns` is the checkpoint's, so a rewritten file is
     reloaded by the workers."""
+
     policy: str
     ema: bool = False
     mtime_ns: int = 0
@@ -99,10 +102,11 @@ class ActorSpec:
 @dataclass(frozen=True)
 class ResolvedPolicy:
     """What the driver learned about an actor before starting any worker."""
+
     spec: ActorSpec
-    obs_mode: str                 # the env's observation mode: the policy's own
-    image_size: int               # camera size in rgb mode
-    tasks: list                   # envs.suites.TaskSpec of every task to run
+    obs_mode: str  # the env's observation mode: the policy's own
+    image_size: int  # camera size in rgb mode
+    tasks: list  # envs.suites.TaskSpec of every task to run
 
 
 def load_runner(path: str, ema: bool, mtime_ns: int):
@@ -152,8 +156,9 @@ def env_obs_shapes(suite: str, obs_mode: str) -> dict[str, tuple[int, ...] | Non
     return shapes
 
 
-def resolve_policy(policy: str | Callable, suite: str, *, ema: bool = False, tasks=None,
-                   obs: str | None = None) -> ResolvedPolicy:
+def resolve_policy(
+    policy: str | Callable, suite: str, *, ema: bool = False, tasks=None, obs: str | None = None
+) -> ResolvedPolicy:
     """Check an actor against the suite, tasks and observation mode it is to run on.
 
     `policy`: a checkpoint path, "expert", or a factory (`factory(env) -> Actor`, for custom
@@ -179,26 +184,31 @@ def resolve_policy(policy: str | Callable, suite: str, *, ema: bool = False, tas
     policy = str(policy)
     if policy == EXPERT:
         if ema:
-            raise PolicyError("--ema needs a policy checkpoint: 'expert' is the scripted reference actor, "
-                              "which has no EMA copy")
+            raise PolicyError(
+                "--ema needs a policy checkpoint: 'expert' is the scripted reference actor, which has no EMA copy"
+            )
         return ResolvedPolicy(ActorSpec(EXPERT), obs or "state", 128, requested or suite_tasks)
     path = Path(policy)
     if not path.exists():
-        raise PolicyError(f"{policy}: no such checkpoint (pass a checkpoint file written by `seil train`, "
-                          f"or 'expert' for the scripted reference actor)")
+        raise PolicyError(
+            f"{policy}: no such checkpoint (pass a checkpoint file written by `seil train`, "
+            f"or 'expert' for the scripted reference actor)"
+        )
     mtime_ns = path.stat().st_mtime_ns
     runner = load_runner(policy, ema, mtime_ns)
     where = f"{policy}{' (EMA)' if ema else ''}"
     known = list(getattr(runner, "task_names", None) or [])
     policy_suite = getattr(runner, "suite", None)
     if policy_suite is not None and policy_suite != suite:
-        raise PolicyError(f"{where}: the policy was trained on {policy_suite}, not on {suite}; "
-                          f"pass --suite {policy_suite}")
+        raise PolicyError(
+            f"{where}: the policy was trained on {policy_suite}, not on {suite}; pass --suite {policy_suite}"
+        )
     names = {s.name for s in suite_tasks}
     if not known or not names & set(known):
         shown = ", ".join(known[:5]) + (" ..." if len(known) > 5 else "")
-        raise PolicyError(f"{where}: the policy knows none of the tasks of {suite} (it was trained on "
-                          f"{shown or 'no named tasks'})")
+        raise PolicyError(
+            f"{where}: the policy knows none of the tasks of {suite} (it was trained on {shown or 'no named tasks'})"
+        )
     if requested is None:
         requested = [s for s in suite_tasks if s.name in known]
     unknown = [s for s in requested if s.name not in known]
@@ -206,25 +216,29 @@ def resolve_policy(policy: str | Callable, suite: str, *, ema: bool = False, tas
         raise PolicyError(
             f"{where}: the policy was not trained on {', '.join(f'{s.index}: {s.name}' for s in unknown)}; "
             f"it knows these {suite} tasks: "
-            f"{', '.join(f'{s.index}: {s.name}' for s in suite_tasks if s.name in known)}")
+            f"{', '.join(f'{s.index}: {s.name}' for s in suite_tasks if s.name in known)}"
+        )
     policy_obs = getattr(runner, "obs_mode", None)
     if policy_obs not in OBS_MODES:
-        raise PolicyError(f"{where}: the policy's observation mode {policy_obs!r} is none the env has "
-                          f"({', '.join(OBS_MODES)})")
+        raise PolicyError(
+            f"{where}: the policy's observation mode {policy_obs!r} is none the env has ({', '.join(OBS_MODES)})"
+        )
     if obs is not None and obs != policy_obs:
-        raise PolicyError(f"{where}: the policy reads {policy_obs!r} observations; the env was asked for "
-                          f"{obs!r}")
+        raise PolicyError(f"{where}: the policy reads {policy_obs!r} observations; the env was asked for {obs!r}")
     env_shapes = env_obs_shapes(suite, policy_obs)
     shapes = dict(getattr(runner, "obs_shapes", None) or {})
     reads = getattr(getattr(runner, "config", None), "obs_keys", None) or [k for k in shapes if k != "action"]
     for key in reads:
         shape = shapes.get(key)
         if key not in env_shapes:
-            raise PolicyError(f"{where}: the policy reads observation {key!r}, which the {policy_obs}-mode env of "
-                              f"{suite} does not give (it gives {', '.join(env_shapes)})")
+            raise PolicyError(
+                f"{where}: the policy reads observation {key!r}, which the {policy_obs}-mode env of "
+                f"{suite} does not give (it gives {', '.join(env_shapes)})"
+            )
         if shape is not None and env_shapes[key] is not None and tuple(shape) != env_shapes[key]:
-            raise PolicyError(f"{where}: the policy reads {key!r} of shape {tuple(shape)}; the {suite} env gives "
-                              f"{env_shapes[key]}")
+            raise PolicyError(
+                f"{where}: the policy reads {key!r} of shape {tuple(shape)}; the {suite} env gives {env_shapes[key]}"
+            )
     # Cameras render at the size of the pool's images (so rollouts can join that pool); the policy
     # resizes them to its own input size.
     camera = (getattr(runner, "obs_shapes", None) or {}).get("agentview_rgb")

@@ -23,6 +23,7 @@ Every `.zarr` is a `seil_core.store.TrajectoryStore`; a finished one carries a c
 and a fingerprint over it, which is how a later stage checks that an input is exactly the one it
 expects (and how every reader refuses a damaged one).
 """
+
 from __future__ import annotations
 
 import functools
@@ -39,7 +40,6 @@ from seil_core.store import StoreError, TrajectoryStore, _is_local, _local
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
-
 def write_json(path: str | Path, data: Any, *, indent: int | None = 1) -> Path:
     """`data` as JSON at the local `path`, written beside it and moved into place: a reader (or a
     crash) never sees half a file. Values JSON does not know (paths, datetimes) are written as str."""
@@ -49,6 +49,7 @@ def write_json(path: str | Path, data: Any, *, indent: int | None = 1) -> Path:
     tmp.write_text(json.dumps(data, indent=indent, default=str) + "\n")
     os.replace(tmp, path)
     return path
+
 
 class ArtifactRoot:
     """A local folder or an fsspec URL under which runs live (layout in the module docstring)."""
@@ -124,11 +125,16 @@ class ArtifactRoot:
         """Open the trajectory store at `parts` under the root."""
         return TrajectoryStore.open(self.path(*parts), mode, storage_options=self.storage_options)
 
-    def create_store(self, *parts: str, overwrite: bool = False,
-                     first_frame_shape: tuple[int, int] | None = None) -> TrajectoryStore:
+    def create_store(
+        self, *parts: str, overwrite: bool = False, first_frame_shape: tuple[int, int] | None = None
+    ) -> TrajectoryStore:
         """Create an empty trajectory store at `parts` under the root."""
-        return TrajectoryStore.create(self.path(*parts), overwrite=overwrite, storage_options=self.storage_options,
-                                      first_frame_shape=first_frame_shape)
+        return TrajectoryStore.create(
+            self.path(*parts),
+            overwrite=overwrite,
+            storage_options=self.storage_options,
+            first_frame_shape=first_frame_shape,
+        )
 
     def _fs_path(self, *parts: str) -> str:
         return fsspec.core.url_to_fs(self.path(*parts), **(self.storage_options or {}))[1]

@@ -8,6 +8,7 @@ repeat its last action and are MASKED out of the loss (ACT's `is_pad`; BAKU pads
 trains on them, which teaches a stop that the demos never show). All randomness comes from one
 torch.Generator, so a resumed run draws the same batches.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -43,8 +44,11 @@ class PoolData:
         keep = [i for i, m in enumerate(metas) if m.success and lengths[i] >= config.history]
         if not keep:
             n_ok = sum(m.success for m in metas)
-            why = (f"none of its {len(metas)} episodes succeeded" if n_ok == 0 else
-                   f"its {n_ok} successful episodes are all shorter than history={config.history}")
+            why = (
+                f"none of its {len(metas)} episodes succeeded"
+                if n_ok == 0
+                else f"its {n_ok} successful episodes are all shorter than history={config.history}"
+            )
             raise PolicyError(f"{where}: no episode to train on ({why}); the policy imitates successes only")
         self.skipped = len(metas) - len(keep)
         self.obs_shapes = self._check_keys(store, config)
@@ -85,20 +89,24 @@ class PoolData:
         needed = [*config.obs_keys, "action"]
         missing = [k for k in needed if k not in keys]
         if missing:
-            raise PolicyError(f"{store.path}: the pool has no {', '.join(map(repr, missing))} (its keys: "
-                              f"{', '.join(sorted(keys))}); a {config.obs_mode}-mode policy reads "
-                              f"{', '.join(config.obs_keys)} - record the pool in {config.obs_mode} mode "
-                              f"or train with the matching obs_mode")
+            raise PolicyError(
+                f"{store.path}: the pool has no {', '.join(map(repr, missing))} (its keys: "
+                f"{', '.join(sorted(keys))}); a {config.obs_mode}-mode policy reads "
+                f"{', '.join(config.obs_keys)} - record the pool in {config.obs_mode} mode "
+                f"or train with the matching obs_mode"
+            )
         shapes = {}
         for k in needed:
             shape, dtype = keys[k]
             if k in config.image_keys and config.obs_mode == "rgb":
                 if len(shape) != 3 or shape[2] != 3 or dtype != np.uint8:
-                    raise PolicyError(f"{store.path}: image key {k!r} has per-step shape {shape} {dtype}; "
-                                      "expected (H, W, 3) uint8")
+                    raise PolicyError(
+                        f"{store.path}: image key {k!r} has per-step shape {shape} {dtype}; expected (H, W, 3) uint8"
+                    )
             elif len(shape) != 1 or dtype.kind != "f":
-                raise PolicyError(f"{store.path}: key {k!r} has per-step shape {shape} {dtype}; expected a "
-                                  "1-D float vector")
+                raise PolicyError(
+                    f"{store.path}: key {k!r} has per-step shape {shape} {dtype}; expected a 1-D float vector"
+                )
             shapes[k] = tuple(shape)
         action = shapes.pop("action")
         if action != (config.action_dim,):
@@ -111,8 +119,10 @@ class PoolData:
         for m in metas:
             seen = by_index.setdefault(m.task_index, (m.task_name, m.instruction))
             if seen != (m.task_name, m.instruction):
-                raise PolicyError(f"{where}: task index {m.task_index} is both {seen} and "
-                                  f"{(m.task_name, m.instruction)} (task name, instruction)")
+                raise PolicyError(
+                    f"{where}: task index {m.task_index} is both {seen} and "
+                    f"{(m.task_name, m.instruction)} (task name, instruction)"
+                )
         names = [n for n, _ in by_index.values()]
         if len(set(names)) != len(names):
             raise PolicyError(f"{where}: one task name under several task indices: {sorted(by_index.items())}")

@@ -5,6 +5,7 @@ needed; a wave's successes are accepted in initial-state order, so the demos cho
 the number of workers or on which worker finished first. Episodes are appended to a store built
 beside the output as they are accepted and the store is moved into place once every task has its N.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
@@ -22,6 +23,7 @@ from seil_core.errors import SeilError
 @dataclass(frozen=True)
 class DemoSpec:
     """What one expert episode records (the payload of its Job)."""
+
     first_frame_size: int = 128
 
 
@@ -31,7 +33,8 @@ def expert_episode(env, job: Job) -> dict:
 
     spec: DemoSpec = job.payload
     observations, actions, success, info = run_expert_episode(
-        env, job.init_state, eaug=job.eaug, seed=job.seed, stop_on_success=False)
+        env, job.init_state, eaug=job.eaug, seed=job.seed, stop_on_success=False
+    )
     first_frame = None
     if success and observations:
         # The selector's input is the scene at the first recorded step; resets are deterministic,
@@ -39,8 +42,13 @@ def expert_episode(env, job: Job) -> dict:
         env.reset(init_state=job.init_state, **({"eaug": job.eaug, "seed": job.seed} if job.eaug else {}))
         first_frame = env.first_frame(spec.first_frame_size)
     data = episode_data(observations, actions) if success and observations else {}
-    return {"success": success, "data": data, "first_frame": first_frame, "info": info,
-            "reset_info": dict(env.last_reset_info)}
+    return {
+        "success": success,
+        "data": data,
+        "first_frame": first_frame,
+        "info": info,
+        "reset_info": dict(env.last_reset_info),
+    }
 
 
 def episode_data(observations, actions) -> dict[str, np.ndarray]:
@@ -109,18 +117,34 @@ def generate_demos(
             for _ in range(max(0, min(need, limit[s.index] - next_state[s.index]))):
                 i = next_state[s.index]
                 next_state[s.index] += 1
-                jobs.append(Job(suite=suite, task=s.index, init_state=i, eaug=eaug,
-                                seed=seed * 1000 + i if eaug else None, obs=obs,
-                                image_size=image_size, payload=payload,
-                                job_id=(s.index, i)))
+                jobs.append(
+                    Job(
+                        suite=suite,
+                        task=s.index,
+                        init_state=i,
+                        eaug=eaug,
+                        seed=seed * 1000 + i if eaug else None,
+                        obs=obs,
+                        image_size=image_size,
+                        payload=payload,
+                        job_id=(s.index, i),
+                    )
+                )
         return jobs
 
     with atomic_output(out) as tmp, WorkerPool(workers, expert_episode) as pool:
         store = TrajectoryStore.create(tmp, overwrite=True)
         ran = 0  # expert episodes of the earlier waves
         while jobs := wave():
-            hook = None if on_episode is None else (
-                lambda done, total, r, ran=ran: on_episode(ran + done, ran + total, bool(r.ok and r.value["success"])))
+            hook = (
+                None
+                if on_episode is None
+                else (
+                    lambda done, total, r, ran=ran: on_episode(
+                        ran + done, ran + total, bool(r.ok and r.value["success"])
+                    )
+                )
+            )
             results: list[Result] = list(pool.map(jobs, progress=hook))
             ran += len(results)
             for r in sorted(results, key=lambda r: r.job_id):
@@ -132,17 +156,21 @@ def generate_demos(
                     raise DemoError(f"expert episode {spec.name} init state {init_state} raised:\n{r.error}")
                 ok = r.ok and r.value["success"] and accepted[task_index] < shots
                 if progress:
-                    why = "" if ok else (r.error.strip().splitlines()[-1] if not r.ok else
-                                         _failure(r.value["info"]))
+                    why = "" if ok else (r.error.strip().splitlines()[-1] if not r.ok else _failure(r.value["info"]))
                     progress(f"{spec.name} init {init_state}: {'ok' if ok else 'failed: ' + str(why)}")
                 if not ok:
                     continue
                 v = r.value
                 meta = EpisodeMeta(
-                    task_index=task_index, task_name=spec.name, instruction=spec.instruction,
-                    source="expert", round=0, init_state_index=init_state,
+                    task_index=task_index,
+                    task_name=spec.name,
+                    instruction=spec.instruction,
+                    source="expert",
+                    round=0,
+                    init_state_index=init_state,
                     eaug_offsets=v["reset_info"].get("eaug_offsets") or {},
-                    seed=r.job.seed, success=True,
+                    seed=r.job.seed,
+                    success=True,
                     extra={"suite": suite, "origin": "scripted-expert", "obs_mode": obs},
                 )
                 store.append(Episode(data=v["data"], meta=meta, first_frame=v["first_frame"]))

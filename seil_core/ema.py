@@ -15,6 +15,7 @@ tau^n of the random initial weights: 0.999^2000 = 13.5% after a 2000-step CPU ro
 EMA scored 0% where its base model scored 34% (configs/demo.yaml, round 0). `warmup=False` is the
 paper's formula from the first step.
 """
+
 from __future__ import annotations
 
 import copy

@@ -6,6 +6,7 @@ Every project exception derives from `SeilError`: StoreError and StoreDamage (`s
 SelectorError, SelectionError, ConfigError, PolicyError, DemoError, LiberoImportError,
 EAugError (`envs.eaug`) and ReportError (`flows.report`).
 """
+
 from __future__ import annotations
 
 from envs.errors import SeilError

@@ -19,6 +19,7 @@ An episode the pool could not run (worker crash or timeout after its retry) coun
 and is reported (`lost`). Videos: MP4s of the agentview camera of the first `videos` episodes of
 each task; only those episodes render (state mode renders nothing otherwise).
 """
+
 from __future__ import annotations
 
 import time
@@ -32,16 +33,34 @@ from envs.eaug import EAug
 from envs.workers import Job, WorkerPool
 from seil_core.artifacts import write_json
 from seil_core.rollout import (
-    _EVAL, EpisodeOutcome, EpisodeSpec, check_run_args, episode_seed, outcome_of, pool_for,
+    _EVAL,
+    EpisodeOutcome,
+    EpisodeSpec,
+    check_run_args,
+    episode_seed,
+    outcome_of,
+    pool_for,
 )
 
 
-def evaluate(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int | str] | None = None,
-             episodes: int = 50, eaug: EAug | None = None, workers: int = 2, videos: int = 0,
-             video_dir: str | Path | None = None, video_size: int = 128, seed: int = 0,
-             obs: str | None = None, horizon: int | None = None,
-             progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
-             pool: WorkerPool | None = None) -> dict[str, Any]:
+def evaluate(
+    policy_ckpt,
+    suite: str,
+    *,
+    ema: bool = False,
+    tasks: Sequence[int | str] | None = None,
+    episodes: int = 50,
+    eaug: EAug | None = None,
+    workers: int = 2,
+    videos: int = 0,
+    video_dir: str | Path | None = None,
+    video_size: int = 128,
+    seed: int = 0,
+    obs: str | None = None,
+    horizon: int | None = None,
+    progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
+    pool: WorkerPool | None = None,
+) -> dict[str, Any]:
     """Success rates of a policy on `suite` (LIBERO's protocol; module docstring).
 
     `policy_ckpt`: a checkpoint path, 'expert' (the scripted reference actor) or an actor factory;
@@ -65,14 +84,22 @@ def evaluate(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int 
     jobs = []
     for task in res.tasks:
         for j in range(episodes):
-            video = (str(Path(video_dir) / f"task{task.index:02d}-{task.name}-ep{j:03d}.mp4")
-                     if j < videos else None)
-            jobs.append(Job(
-                suite=suite, task=task.index, init_state=j % task.n_init_states, eaug=eaug,
-                seed=episode_seed(seed, _EVAL, task.index, j) if eaug else None, obs=res.obs_mode,
-                image_size=res.image_size, job_id=(task.index, j),
-                payload=EpisodeSpec(res.spec, horizon=horizon, record=False, video_path=video,
-                                    video_size=video_size)))
+            video = str(Path(video_dir) / f"task{task.index:02d}-{task.name}-ep{j:03d}.mp4") if j < videos else None
+            jobs.append(
+                Job(
+                    suite=suite,
+                    task=task.index,
+                    init_state=j % task.n_init_states,
+                    eaug=eaug,
+                    seed=episode_seed(seed, _EVAL, task.index, j) if eaug else None,
+                    obs=res.obs_mode,
+                    image_size=res.image_size,
+                    job_id=(task.index, j),
+                    payload=EpisodeSpec(
+                        res.spec, horizon=horizon, record=False, video_path=video, video_size=video_size
+                    ),
+                )
+            )
     by_index = {t.index: t for t in res.tasks}
     rows: dict[tuple, dict] = {}
     t0 = time.perf_counter()
@@ -83,11 +110,18 @@ def evaluate(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int 
             v = result.value if result.ok else None
             info = v["reset_info"] if v else {}
             rows[(task_index, j)] = {
-                "task_index": task_index, "episode": j, "init_state_index": result.job.init_state,
-                "seed": result.job.seed, "eaug_offsets": info.get("eaug_offsets") or {},
-                "success": outcome.success, "failure_reason": outcome.failure_reason, "steps": outcome.steps,
-                "lost": outcome.lost, "video": v["video"] if v else None,
-                "seconds": round(result.seconds, 3)}
+                "task_index": task_index,
+                "episode": j,
+                "init_state_index": result.job.init_state,
+                "seed": result.job.seed,
+                "eaug_offsets": info.get("eaug_offsets") or {},
+                "success": outcome.success,
+                "failure_reason": outcome.failure_reason,
+                "steps": outcome.steps,
+                "lost": outcome.lost,
+                "video": v["video"] if v else None,
+                "seconds": round(result.seconds, 3),
+            }
             if progress is not None:
                 progress(done, len(jobs), outcome)
     wall = time.perf_counter() - t0
@@ -101,22 +135,38 @@ def evaluate(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int 
                 key = e["failure_reason"].split(":")[0] or "failed"
                 failures[key] = failures.get(key, 0) + 1
         wins = [e["steps"] for e in mine if e["success"]]
-        per_task.append({
-            "task_index": task.index, "task_name": task.name, "instruction": task.instruction,
-            "episodes": len(mine), "successes": len(wins), "success_rate": len(wins) / len(mine),
-            "failures": failures, "lost": sum(e["lost"] for e in mine),
-            "mean_steps_to_success": sum(wins) / len(wins) if wins else None})
+        per_task.append(
+            {
+                "task_index": task.index,
+                "task_name": task.name,
+                "instruction": task.instruction,
+                "episodes": len(mine),
+                "successes": len(wins),
+                "success_rate": len(wins) / len(mine),
+                "failures": failures,
+                "lost": sum(e["lost"] for e in mine),
+                "mean_steps_to_success": sum(wins) / len(wins) if wins else None,
+            }
+        )
     steps = sum(e["steps"] for e in episodes_out)
     return {
-        "suite": suite, "policy": res.spec.label, "ema": res.spec.ema, "source": res.spec.source,
-        "obs_mode": res.obs_mode, "episodes_per_task": episodes,
+        "suite": suite,
+        "policy": res.spec.label,
+        "ema": res.spec.ema,
+        "source": res.spec.source,
+        "obs_mode": res.obs_mode,
+        "episodes_per_task": episodes,
         "protocol": "libero" if eaug is None and horizon is None else "custom",
         "initial_states": "official" if eaug is None else "official + E_aug offsets",
-        "eaug": asdict(eaug) if eaug else None, "seed": seed,
-        "horizon": horizon or res.tasks[0].horizon, "settle_steps": SETTLE_STEPS,
+        "eaug": asdict(eaug) if eaug else None,
+        "seed": seed,
+        "horizon": horizon or res.tasks[0].horizon,
+        "settle_steps": SETTLE_STEPS,
         "mean_success_rate": sum(t["success_rate"] for t in per_task) / len(per_task),
-        "tasks": per_task, "episodes": episodes_out,
-        "env_steps": steps, "wall_seconds": round(wall, 2),
+        "tasks": per_task,
+        "episodes": episodes_out,
+        "env_steps": steps,
+        "wall_seconds": round(wall, 2),
         "videos": [e["video"] for e in episodes_out if e["video"]],
     }
 

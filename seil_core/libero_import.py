@@ -19,6 +19,7 @@ file name), against the four suites of `envs.suites`. In `rgb` mode the recorded
 copied (images turned right way up); in `state` mode the recorded simulator states are replayed in
 the task's env to compute the same state observations our rollouts produce.
 """
+
 from __future__ import annotations
 
 import json
@@ -71,8 +72,7 @@ def identify_task(path: Path, data_attrs: dict, suites: Sequence[str] = SUITES) 
             if any(w in names for w in wanted):
                 return spec
     raise LiberoImportError(
-        f"{path}: no task of suites {list(suites)} matches its instruction / BDDL / file name "
-        f"{candidates!r}"
+        f"{path}: no task of suites {list(suites)} matches its instruction / BDDL / file name {candidates!r}"
     )
 
 

@@ -9,6 +9,7 @@ Low-dim observations ('standard'): x -> (x - mean) / max(std, 1e-2) per dimensio
 dimensions (zero-padded object slots, a gripper that never moved) stay zero instead of blowing up.
 Images are never normalised here (the encoder sees uint8 / 255, as in BAKU with `norm: false`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -46,8 +47,9 @@ class Normalizer:
                 scale[key] = np.maximum(x.std(0), MIN_STD)
             elif obs_norm != "none":
                 raise ValueError(f"unknown obs_norm {obs_norm!r}; valid: none, standard")
-        return cls({k: v.astype(np.float32) for k, v in shift.items()},
-                   {k: v.astype(np.float32) for k, v in scale.items()})
+        return cls(
+            {k: v.astype(np.float32) for k, v in shift.items()}, {k: v.astype(np.float32) for k, v in scale.items()}
+        )
 
     def normalize(self, key: str, x: np.ndarray) -> np.ndarray:
         if key not in self.shift:
@@ -60,8 +62,10 @@ class Normalizer:
         return (np.asarray(x, dtype=np.float32) * self.scale[key] + self.shift[key]).astype(np.float32)
 
     def state_dict(self) -> dict[str, dict[str, torch.Tensor]]:
-        return {"shift": {k: torch.from_numpy(v) for k, v in self.shift.items()},
-                "scale": {k: torch.from_numpy(v) for k, v in self.scale.items()}}
+        return {
+            "shift": {k: torch.from_numpy(v) for k, v in self.shift.items()},
+            "scale": {k: torch.from_numpy(v) for k, v in self.scale.items()},
+        }
 
     @classmethod
     def from_state_dict(cls, d: dict) -> Normalizer:

@@ -15,6 +15,7 @@ seed 0: 0% without the snap, 10% with it, the same checkpoint and states).
 Checkpoints are written by `seil_core.train`; `load_policy` turns one into a `PolicyRunner` (the
 base weights, or the EMA copy with `ema=True`).
 """
+
 from __future__ import annotations
 
 import math
@@ -94,10 +95,12 @@ class ImageEncoder(nn.Module):
     def __init__(self, image_size: int, channels: int, out_dim: int, film_dim: int | None):
         super().__init__()
         c1, c2 = channels, 2 * channels
-        self.stem = nn.Sequential(nn.Conv2d(3, c1, 7, 2, 3, bias=False), _group_norm(c1), nn.ReLU(),
-                                  nn.MaxPool2d(3, 2, 1))
-        self.blocks = nn.ModuleList([_BasicBlock(c1, c1, 1), _BasicBlock(c1, c1, 1),
-                                     _BasicBlock(c1, c2, 2), _BasicBlock(c2, c2, 1)])
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, c1, 7, 2, 3, bias=False), _group_norm(c1), nn.ReLU(), nn.MaxPool2d(3, 2, 1)
+        )
+        self.blocks = nn.ModuleList(
+            [_BasicBlock(c1, c1, 1), _BasicBlock(c1, c1, 1), _BasicBlock(c1, c2, 2), _BasicBlock(c2, c2, 1)]
+        )
         self.films = None
         if film_dim is not None:
             self.films = nn.ModuleList([nn.Linear(film_dim, 2 * c) for c in (c1, c1, c2, c2)])
@@ -129,15 +132,15 @@ class _Block(nn.Module):
         self.c_attn = nn.Linear(dim, 3 * dim)
         self.attn_proj = nn.Linear(dim, dim)
         self.ln_2 = nn.LayerNorm(dim)
-        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(approximate="tanh"), nn.Linear(4 * dim, dim),
-                                 nn.Dropout(dropout))
+        self.mlp = nn.Sequential(
+            nn.Linear(dim, 4 * dim), nn.GELU(approximate="tanh"), nn.Linear(4 * dim, dim), nn.Dropout(dropout)
+        )
         self.resid_drop = nn.Dropout(dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         B, T, C = x.shape
         q, k, v = self.c_attn(self.ln_1(x)).view(B, T, 3, self.heads, C // self.heads).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, is_causal=True,
-                                           dropout_p=self.dropout if self.training else 0.0)
+        y = F.scaled_dot_product_attention(q, k, v, is_causal=True, dropout_p=self.dropout if self.training else 0.0)
         x = x + self.resid_drop(self.attn_proj(y.transpose(1, 2).reshape(B, T, C)))
         return x + self.mlp(self.ln_2(x))
 
@@ -172,8 +175,13 @@ class BakuPolicy(nn.Module):
     (n_tasks, lang_dim) sentence embeddings of the tasks' instructions (a frozen buffer), or None
     for a learned embedding per task."""
 
-    def __init__(self, config: PolicyConfig, n_tasks: int, lowdim_dims: dict[str, int],
-                 task_embeddings: torch.Tensor | None = None):
+    def __init__(
+        self,
+        config: PolicyConfig,
+        n_tasks: int,
+        lowdim_dims: dict[str, int],
+        task_embeddings: torch.Tensor | None = None,
+    ):
         super().__init__()
         cfg = self.config = config
         if n_tasks < 1:
@@ -183,26 +191,38 @@ class BakuPolicy(nn.Module):
             self.task_embedding = nn.Parameter(torch.randn(n_tasks, cfg.lang_dim) / math.sqrt(cfg.lang_dim))
         else:
             if tuple(task_embeddings.shape) != (n_tasks, cfg.lang_dim):
-                raise PolicyError(f"task embeddings have shape {tuple(task_embeddings.shape)}; expected "
-                                  f"({n_tasks}, {cfg.lang_dim})")
+                raise PolicyError(
+                    f"task embeddings have shape {tuple(task_embeddings.shape)}; expected ({n_tasks}, {cfg.lang_dim})"
+                )
             self.register_buffer("task_embedding", task_embeddings.detach().float().clone())
         self.lang = _mlp([cfg.lang_dim, cfg.lang_hidden, cfg.repr_dim])
-        missing = [k for k in (*cfg.proprio_keys, *(cfg.state_keys if cfg.obs_mode == "state" else ()))
-                   if k not in lowdim_dims]
+        missing = [
+            k for k in (*cfg.proprio_keys, *(cfg.state_keys if cfg.obs_mode == "state" else ())) if k not in lowdim_dims
+        ]
         if missing:
             raise PolicyError(f"no size given for low-dim key(s) {missing}")
         self.image_encoder = None
         if cfg.obs_mode == "rgb":
-            self.image_encoder = ImageEncoder(cfg.image_size, cfg.image_channels, cfg.repr_dim,
-                                              cfg.repr_dim if cfg.film else None)
-        self.proprio = _mlp([sum(lowdim_dims[k] for k in cfg.proprio_keys), cfg.repr_dim, cfg.repr_dim]) \
-            if cfg.proprio_keys else None
+            self.image_encoder = ImageEncoder(
+                cfg.image_size, cfg.image_channels, cfg.repr_dim, cfg.repr_dim if cfg.film else None
+            )
+        self.proprio = (
+            _mlp([sum(lowdim_dims[k] for k in cfg.proprio_keys), cfg.repr_dim, cfg.repr_dim])
+            if cfg.proprio_keys
+            else None
+        )
         self.state = None
         if cfg.obs_mode == "state" and cfg.state_keys:
             self.state = _mlp([sum(lowdim_dims[k] for k in cfg.state_keys), cfg.repr_dim, cfg.repr_dim])
         self.action_token = nn.Parameter(torch.randn(cfg.repr_dim))
-        self.trunk = GPT(cfg.repr_dim, cfg.n_embd, cfg.n_layer, cfg.n_head, cfg.dropout,
-                         block_size=1 + cfg.history * (cfg.tokens_per_step + 1))
+        self.trunk = GPT(
+            cfg.repr_dim,
+            cfg.n_embd,
+            cfg.n_layer,
+            cfg.n_head,
+            cfg.dropout,
+            block_size=1 + cfg.history * (cfg.tokens_per_step + 1),
+        )
         head = _mlp([cfg.n_embd] + [cfg.n_embd] * cfg.head_layers + [cfg.chunk * cfg.action_dim])
         self.head = nn.Sequential(*head, nn.Tanh())
         self._init_linear(cfg.n_layer)
@@ -245,9 +265,9 @@ def resize_images(images: np.ndarray, size: int) -> np.ndarray:
         return images
     out = np.empty((len(images), size, size, 3), np.uint8)
     for i in range(0, len(images), 512):
-        x = torch.from_numpy(np.ascontiguousarray(images[i:i + 512])).permute(0, 3, 1, 2).float()
+        x = torch.from_numpy(np.ascontiguousarray(images[i : i + 512])).permute(0, 3, 1, 2).float()
         y = F.interpolate(x, size=(size, size), mode="area")
-        out[i:i + 512] = y.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
+        out[i : i + 512] = y.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
     return out
 
 
@@ -280,10 +300,21 @@ class PolicyRunner:
     chunk, execute it open-loop, predict again) or 'first' (first action of a fresh chunk every
     step; the CPU prototype measured 0% with it)."""
 
-    def __init__(self, model: BakuPolicy, config: PolicyConfig, normalizer: Normalizer, *, task_indices: list[int],
-                 task_names: list[str], instructions: list[str], suite: str | None,
-                 obs_shapes: dict[str, tuple[int, ...]], execution: str = "aggregate", device: str = "cpu",
-                 source: str = ""):
+    def __init__(
+        self,
+        model: BakuPolicy,
+        config: PolicyConfig,
+        normalizer: Normalizer,
+        *,
+        task_indices: list[int],
+        task_names: list[str],
+        instructions: list[str],
+        suite: str | None,
+        obs_shapes: dict[str, tuple[int, ...]],
+        execution: str = "aggregate",
+        device: str = "cpu",
+        source: str = "",
+    ):
         self.model = model.to(device).eval()
         self.config, self.normalizer = config, normalizer
         self.obs_mode = config.obs_mode
@@ -307,8 +338,10 @@ class PolicyRunner:
         self._execution = value
 
     def __repr__(self) -> str:
-        return (f"PolicyRunner({self.source!r}, obs_mode={self.obs_mode!r}, suite={self.suite!r}, "
-                f"tasks={len(self.task_names)}, execution={self.execution!r})")
+        return (
+            f"PolicyRunner({self.source!r}, obs_mode={self.obs_mode!r}, suite={self.suite!r}, "
+            f"tasks={len(self.task_names)}, execution={self.execution!r})"
+        )
 
     def task_row(self, task: int | str) -> int:
         """The row of `task` (suite task index or task name) in this policy's task table."""
@@ -331,8 +364,10 @@ class PolicyRunner:
         frame = {}
         for key in self.config.obs_keys:
             if key not in obs:
-                raise PolicyError(f"observation has no key {key!r} (got {sorted(obs)}); this {self.obs_mode}-mode "
-                                  f"policy reads {list(self.config.obs_keys)}")
+                raise PolicyError(
+                    f"observation has no key {key!r} (got {sorted(obs)}); this {self.obs_mode}-mode "
+                    f"policy reads {list(self.config.obs_keys)}"
+                )
             x = np.asarray(obs[key])
             want = self.obs_shapes[key]
             if key in self.config.image_keys and self.obs_mode == "rgb":
@@ -357,8 +392,10 @@ class PolicyRunner:
     def predict_chunk(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Add `obs` to the history and return the chunk predicted from it, (chunk, 7) un-normalised."""
         self._observe(obs)
-        batch = {k: torch.from_numpy(np.stack([f[k] for f in self._history]))[None].to(self.device)
-                 for k in self.config.obs_keys}
+        batch = {
+            k: torch.from_numpy(np.stack([f[k] for f in self._history]))[None].to(self.device)
+            for k in self.config.obs_keys
+        }
         task = torch.tensor([self._task], device=self.device)
         chunk = self.model(batch, task)[0, -1].cpu().numpy()
         return self.normalizer.unnormalize("action", chunk)
@@ -397,8 +434,9 @@ def read_checkpoint(path: str | Path) -> dict:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many kinds for a file that is not a checkpoint
-        raise PolicyError(f"{path}: not a readable torch checkpoint ({type(e).__name__}: {str(e).splitlines()[0]})") \
-            from None
+        raise PolicyError(
+            f"{path}: not a readable torch checkpoint ({type(e).__name__}: {str(e).splitlines()[0]})"
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         fmt = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise PolicyError(f"{path}: not a SEIL policy checkpoint (format {fmt!r}, expected {CHECKPOINT_FORMAT!r})")
@@ -429,9 +467,14 @@ def build_model(ckpt: dict, path: str | Path, *, ema: bool = False) -> BakuPolic
     return model
 
 
-def load_policy(ckpt_path: str | Path, *, ema: bool = False, device: str = "cpu",
-                execution: Literal["aggregate", "chunk", "first"] = "aggregate",
-                obs_mode: str | None = None) -> PolicyRunner:
+def load_policy(
+    ckpt_path: str | Path,
+    *,
+    ema: bool = False,
+    device: str = "cpu",
+    execution: Literal["aggregate", "chunk", "first"] = "aggregate",
+    obs_mode: str | None = None,
+) -> PolicyRunner:
     """A PolicyRunner from a training checkpoint: base weights, or the EMA copy (M_aug) with `ema`.
     `obs_mode`, when given, must be the checkpoint's (a clear error otherwise)."""
     ckpt = read_checkpoint(ckpt_path)
@@ -440,8 +483,16 @@ def load_policy(ckpt_path: str | Path, *, ema: bool = False, device: str = "cpu"
         raise PolicyError(f"{ckpt_path}: a {config.obs_mode}-mode policy, but {obs_mode} observations were asked for")
     model = build_model(ckpt, ckpt_path, ema=ema)
     tasks = ckpt["tasks"]
-    return PolicyRunner(model, config, Normalizer.from_state_dict(ckpt["normalizer"]),
-                        task_indices=list(tasks["indices"]), task_names=list(tasks["names"]),
-                        instructions=list(tasks["instructions"]), suite=ckpt.get("suite"),
-                        obs_shapes={k: tuple(v) for k, v in ckpt["obs_shapes"].items()},
-                        execution=execution, device=device, source=f"{ckpt_path}{' (EMA)' if ema else ''}")
+    return PolicyRunner(
+        model,
+        config,
+        Normalizer.from_state_dict(ckpt["normalizer"]),
+        task_indices=list(tasks["indices"]),
+        task_names=list(tasks["names"]),
+        instructions=list(tasks["instructions"]),
+        suite=ckpt.get("suite"),
+        obs_shapes={k: tuple(v) for k, v in ckpt["obs_shapes"].items()},
+        execution=execution,
+        device=device,
+        source=f"{ckpt_path}{' (EMA)' if ema else ''}",
+    )

@@ -24,6 +24,7 @@ Training-only fields (`TRAINING_FIELDS`) may differ between a checkpoint and a r
 they do not change the result of a step (`steps`, `checkpoint_every`, `log_every`; `steps` only at a
 constant lr: a cosine schedule's lr at every step depends on it); every other field must match exactly.
 """
+
 from __future__ import annotations
 
 from typing import Any, Literal
@@ -81,9 +82,23 @@ class PolicyConfig(pydantic.BaseModel):
     # ---- inference
     temporal_k: float = 0.01  # temporal aggregation weight exp(-k * i), i = 0 for the oldest prediction (ACT/BAKU)
 
-    @pydantic.field_validator("image_size", "repr_dim", "image_channels", "lang_dim", "lang_hidden", "n_layer",
-                              "n_head", "n_embd", "chunk", "action_dim", "batch_size", "steps",
-                              "checkpoint_every", "log_every", "history")
+    @pydantic.field_validator(
+        "image_size",
+        "repr_dim",
+        "image_channels",
+        "lang_dim",
+        "lang_hidden",
+        "n_layer",
+        "n_head",
+        "n_embd",
+        "chunk",
+        "action_dim",
+        "batch_size",
+        "steps",
+        "checkpoint_every",
+        "log_every",
+        "history",
+    )
     @classmethod
     def _positive(cls, v: int, info: pydantic.ValidationInfo) -> int:
         if v < 1:
@@ -184,9 +199,21 @@ class PolicyConfig(pydantic.BaseModel):
 _PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "cpu": dict(
-        obs_mode="state", n_layer=2, n_head=4, n_embd=128, repr_dim=128, lang_hidden=128, image_channels=16,
-        image_size=64, action_norm="minmax", obs_norm="standard", loss="l1", batch_size=64, lr=1e-3,
-        lr_schedule="cosine", steps=3000,
+        obs_mode="state",
+        n_layer=2,
+        n_head=4,
+        n_embd=128,
+        repr_dim=128,
+        lang_hidden=128,
+        image_channels=16,
+        image_size=64,
+        action_norm="minmax",
+        obs_norm="standard",
+        loss="l1",
+        batch_size=64,
+        lr=1e-3,
+        lr_schedule="cosine",
+        steps=3000,
         checkpoint_every=1000,
     ),
 }

@@ -16,6 +16,7 @@ to be identical are still two recordings; provenance is in the metadata, read wi
 Everything else the metadata holds travels with the episode: round, source model (base / EMA),
 confidence, initial state, E_aug offsets, seed.
 """
+
 from __future__ import annotations
 
 import shutil
@@ -45,8 +46,10 @@ def merge(pool_path: str | Path, add_path: str | Path, out_path: str | Path) -> 
     pool, add = open_finished(pool_path), open_finished(add_path)
     failed = add.select(success=False)
     if failed:
-        raise StoreError(f"{add_path}: episode {failed[0]} ({len(failed)} in all) is not a success; the pool "
-                         "takes recorded successes only (select them with `seil select`)")
+        raise StoreError(
+            f"{add_path}: episode {failed[0]} ({len(failed)} in all) is not a success; the pool "
+            "takes recorded successes only (select them with `seil select`)"
+        )
     seen = set(ids(pool))
     new = []
     for i, key in enumerate(ids(add)):

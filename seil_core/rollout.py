@@ -16,6 +16,7 @@ listed in the store's `rollout` attribute under `lost`, with the reason.
 
 `policy_episode` is the worker-side episode of both rollouts and evaluation (`seil_core.evaluate`).
 """
+
 from __future__ import annotations
 
 import os
@@ -40,13 +41,14 @@ _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
 @dataclass(frozen=True)
 class EpisodeSpec:
     """What one policy episode does (the payload of its Job)."""
+
     actor: ActorSpec
-    horizon: int | None = None       # policy steps; None: the suite's (LIBERO: 600)
-    record: bool = True              # return observations and actions (rollouts), or only the outcome
-    first_frame_size: int = 0        # px of the agentview first frame to return; 0: none
-    video_path: str | None = None    # write an MP4 of the episode's agentview camera here
-    video_size: int = 128            # px of the video frames (a multiple of 16)
-    fps: int = 20                    # LIBERO's control rate
+    horizon: int | None = None  # policy steps; None: the suite's (LIBERO: 600)
+    record: bool = True  # return observations and actions (rollouts), or only the outcome
+    first_frame_size: int = 0  # px of the agentview first frame to return; 0: none
+    video_path: str | None = None  # write an MP4 of the episode's agentview camera here
+    video_size: int = 128  # px of the video frames (a multiple of 16)
+    fps: int = 20  # LIBERO's control rate
 
 
 def policy_episode(env, job: Job) -> dict:
@@ -77,8 +79,7 @@ def policy_episode(env, job: Job) -> dict:
                 break
             act_s += time.perf_counter() - t0
             if action.shape != (7,) or not np.isfinite(action).all():
-                reason = (f"bad action from the policy: shape {action.shape}, "
-                          f"finite {bool(np.isfinite(action).all())}")
+                reason = f"bad action from the policy: shape {action.shape}, finite {bool(np.isfinite(action).all())}"
                 t -= 1
                 break
             if spec.record:
@@ -93,10 +94,18 @@ def policy_episode(env, job: Job) -> dict:
                 break
         else:
             reason = "" if success else "horizon"
-    out = {"success": success, "failure_reason": reason, "steps": t, "reset_info": reset_info,
-           "first_frame": first_frame, "seconds": time.perf_counter() - t_start,
-           "cpu_seconds": time.process_time() - cpu_start,
-           "loop_seconds": time.perf_counter() - t_loop, "act_seconds": act_s, "video": None}
+    out = {
+        "success": success,
+        "failure_reason": reason,
+        "steps": t,
+        "reset_info": reset_info,
+        "first_frame": first_frame,
+        "seconds": time.perf_counter() - t_start,
+        "cpu_seconds": time.process_time() - cpu_start,
+        "loop_seconds": time.perf_counter() - t_loop,
+        "act_seconds": act_s,
+        "video": None,
+    }
     if spec.record and observations:
         out["data"] = episode_data(observations, actions)
     if video and len(frames) > 1:
@@ -129,8 +138,9 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: int = 20) -
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.mp4")
     try:
-        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=8, pixelformat="yuv420p",
-                                macro_block_size=16) as writer:
+        with imageio.get_writer(
+            tmp, fps=fps, codec="libx264", quality=8, pixelformat="yuv420p", macro_block_size=16
+        ) as writer:
             for f in frames:
                 writer.append_data(np.ascontiguousarray(f))
         os.replace(tmp, path)
@@ -147,16 +157,17 @@ def episode_seed(seed: int, *parts: int) -> int:
 @dataclass(frozen=True)
 class EpisodeOutcome:
     """One finished episode, as progress callbacks see it."""
+
     source: str
     task_index: int
     task_name: str
-    episode: int            # j: the episode's number within its task
+    episode: int  # j: the episode's number within its task
     init_state_index: int
     success: bool
-    failure_reason: str     # '' on success; 'horizon', 'unstable: ...', 'policy error: ...', 'lost: ...'
+    failure_reason: str  # '' on success; 'horizon', 'unstable: ...', 'policy error: ...', 'lost: ...'
     steps: int
     seconds: float
-    lost: bool = False      # the pool could not run it (no steps recorded)
+    lost: bool = False  # the pool could not run it (no steps recorded)
 
 
 def outcome_of(result: Result, source: str, task, episode: int) -> EpisodeOutcome:
@@ -170,9 +181,17 @@ def outcome_of(result: Result, source: str, task, episode: int) -> EpisodeOutcom
     else:
         reason = v["failure_reason"]
     return EpisodeOutcome(
-        source=source, task_index=task.index, task_name=task.name, episode=episode,
-        init_state_index=result.job.init_state, success=bool(v and v["success"] and not lost),
-        failure_reason=reason, steps=v["steps"] if v else 0, seconds=result.seconds, lost=lost)
+        source=source,
+        task_index=task.index,
+        task_name=task.name,
+        episode=episode,
+        init_state_index=result.job.init_state,
+        success=bool(v and v["success"] and not lost),
+        failure_reason=reason,
+        steps=v["steps"] if v else 0,
+        seconds=result.seconds,
+        lost=lost,
+    )
 
 
 @contextmanager
@@ -180,12 +199,24 @@ def progress_bar(description: str) -> Iterator[Callable[[int, int, EpisodeOutcom
     """A rich progress bar on stderr with the running success rate; yields the progress callback.
     The bar appears with the first finished episode, so an error before any episode prints alone."""
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-        TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("success {task.fields[wins]}/{task.completed} ({task.fields[rate]})"),
-               TextColumn("{task.fields[lost]}"), TimeElapsedColumn(), TimeRemainingColumn())
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("success {task.fields[wins]}/{task.completed} ({task.fields[rate]})"),
+        TextColumn("{task.fields[lost]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
     bar = Progress(*columns, console=Console(stderr=True))
     task, wins, lost = None, 0, 0
 
@@ -196,8 +227,14 @@ def progress_bar(description: str) -> Iterator[Callable[[int, int, EpisodeOutcom
             task = bar.add_task(description, total=total, wins=0, rate="-", lost="")
         wins += outcome.success
         lost += outcome.lost
-        bar.update(task, completed=done, total=total, wins=wins, rate=f"{100 * wins / done:.0f}%",
-                   lost=f"{lost} lost" if lost else "")
+        bar.update(
+            task,
+            completed=done,
+            total=total,
+            wins=wins,
+            rate=f"{100 * wins / done:.0f}%",
+            lost=f"{lost} lost" if lost else "",
+        )
 
     try:
         yield update
@@ -234,17 +271,31 @@ def pool_for(pool: WorkerPool | None, workers: int, stack: ExitStack) -> WorkerP
 class RolloutRequest:
     """One model to roll out, into its own store. `policy`: a checkpoint path, 'expert' (the
     scripted reference actor) or an actor factory `factory(env) -> Actor`."""
+
     policy: Any
     out: str | Path
     ema: bool = False
 
 
-def record_rollouts(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequence[int | str] | None = None,
-                    episodes: int = 25, eaug: EAug | None = None, round: int = 0, workers: int = 2,
-                    seed: int = 0, out: str | Path, first_frame_size: int = 128, obs: str | None = None,
-                    horizon: int | None = None, overwrite: bool = False,
-                    progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
-                    pool: WorkerPool | None = None):
+def record_rollouts(
+    policy_ckpt,
+    suite: str,
+    *,
+    ema: bool = False,
+    tasks: Sequence[int | str] | None = None,
+    episodes: int = 25,
+    eaug: EAug | None = None,
+    round: int = 0,
+    workers: int = 2,
+    seed: int = 0,
+    out: str | Path,
+    first_frame_size: int = 128,
+    obs: str | None = None,
+    horizon: int | None = None,
+    overwrite: bool = False,
+    progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
+    pool: WorkerPool | None = None,
+):
     """Roll out one model: `episodes` per task, every episode recorded into the store at `out`.
 
     `policy_ckpt`: a checkpoint path, 'expert' or an actor factory; `tasks`: indices or names (None:
@@ -254,18 +305,40 @@ def record_rollouts(policy_ckpt, suite: str, *, ema: bool = False, tasks: Sequen
     called as progress(done, total, outcome) after each episode; `pool`: a WorkerPool running
     `policy_episode` to use instead of starting `workers` processes. Returns the store, read-only."""
     return record_rollouts_many(
-        [RolloutRequest(policy_ckpt, out, ema)], suite, tasks=tasks, episodes=episodes, eaug=eaug,
-        round=round, workers=workers, seed=seed, first_frame_size=first_frame_size, obs=obs,
-        horizon=horizon, overwrite=overwrite, progress=progress, pool=pool)[0]
+        [RolloutRequest(policy_ckpt, out, ema)],
+        suite,
+        tasks=tasks,
+        episodes=episodes,
+        eaug=eaug,
+        round=round,
+        workers=workers,
+        seed=seed,
+        first_frame_size=first_frame_size,
+        obs=obs,
+        horizon=horizon,
+        overwrite=overwrite,
+        progress=progress,
+        pool=pool,
+    )[0]
 
 
-def record_rollouts_many(requests: Sequence[RolloutRequest], suite: str, *,
-                         tasks: Sequence[int | str] | None = None, episodes: int = 25,
-                         eaug: EAug | None = None, round: int = 0, workers: int = 2, seed: int = 0,
-                         first_frame_size: int = 128, obs: str | None = None, horizon: int | None = None,
-                         overwrite: bool = False,
-                         progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
-                         pool: WorkerPool | None = None) -> list:
+def record_rollouts_many(
+    requests: Sequence[RolloutRequest],
+    suite: str,
+    *,
+    tasks: Sequence[int | str] | None = None,
+    episodes: int = 25,
+    eaug: EAug | None = None,
+    round: int = 0,
+    workers: int = 2,
+    seed: int = 0,
+    first_frame_size: int = 128,
+    obs: str | None = None,
+    horizon: int | None = None,
+    overwrite: bool = False,
+    progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
+    pool: WorkerPool | None = None,
+) -> list:
     """Several models (typically base and EMA) rolled out at the same time through one pool, each
     into its own store; arguments as in `record_rollouts`, shared by every request. Every store is
     checked before any episode runs; none is moved into place unless all complete."""
@@ -287,8 +360,9 @@ def record_rollouts_many(requests: Sequence[RolloutRequest], suite: str, *,
     for o, (fs, root) in zip(outs, located):
         if fs.exists(root) and not overwrite:
             raise FileExistsError(f"{o}: already exists (pass --overwrite to replace it)")
-    resolved: list[ResolvedPolicy] = [resolve_policy(r.policy, suite, ema=r.ema, tasks=tasks, obs=obs)
-                                      for r in requests]
+    resolved: list[ResolvedPolicy] = [
+        resolve_policy(r.policy, suite, ema=r.ema, tasks=tasks, obs=obs) for r in requests
+    ]
 
     jobs, order = [], [[] for _ in requests]
     task_of = {}
@@ -300,11 +374,19 @@ def record_rollouts_many(requests: Sequence[RolloutRequest], suite: str, *,
                 if task not in res.tasks:
                     continue
                 source = res.spec.source
-                jobs.append(Job(
-                    suite=suite, task=task.index, init_state=j % task.n_init_states, eaug=eaug,
-                    seed=episode_seed(seed, _ROLLOUT, round, _SOURCE_CODE[source], task.index, j) if eaug else None,
-                    obs=res.obs_mode, image_size=res.image_size, job_id=(r, task.index, j),
-                    payload=EpisodeSpec(res.spec, horizon=horizon, record=True, first_frame_size=first_frame_size)))
+                jobs.append(
+                    Job(
+                        suite=suite,
+                        task=task.index,
+                        init_state=j % task.n_init_states,
+                        eaug=eaug,
+                        seed=episode_seed(seed, _ROLLOUT, round, _SOURCE_CODE[source], task.index, j) if eaug else None,
+                        obs=res.obs_mode,
+                        image_size=res.image_size,
+                        job_id=(r, task.index, j),
+                        payload=EpisodeSpec(res.spec, horizon=horizon, record=True, first_frame_size=first_frame_size),
+                    )
+                )
                 order[r].append((task.index, j))
 
     with ExitStack() as stack:
@@ -331,19 +413,35 @@ def record_rollouts_many(requests: Sequence[RolloutRequest], suite: str, *,
             v = result.value
             if outcome.lost:
                 pending[r][(task_index, j)] = {
-                    "task_index": task_index, "task_name": task.name, "episode": j,
-                    "init_state_index": result.job.init_state, "seed": result.job.seed,
+                    "task_index": task_index,
+                    "task_name": task.name,
+                    "episode": j,
+                    "init_state_index": result.job.init_state,
+                    "seed": result.job.seed,
                     "reason": outcome.failure_reason.removeprefix("lost: "),
-                    "error": result.error if not result.ok else ""}
+                    "error": result.error if not result.ok else "",
+                }
             else:
                 info = v["reset_info"]
                 meta = EpisodeMeta(
-                    task_index=task_index, task_name=task.name, instruction=task.instruction,
-                    source=res.spec.source, round=round, init_state_index=info["init_state_index"],
-                    eaug_offsets=info["eaug_offsets"] or {}, seed=result.job.seed, success=outcome.success,
+                    task_index=task_index,
+                    task_name=task.name,
+                    instruction=task.instruction,
+                    source=res.spec.source,
+                    round=round,
+                    init_state_index=info["init_state_index"],
+                    eaug_offsets=info["eaug_offsets"] or {},
+                    seed=result.job.seed,
+                    success=outcome.success,
                     failure_reason=outcome.failure_reason,
-                    extra={"suite": suite, "obs_mode": res.obs_mode, "policy": res.spec.label, "episode": j,
-                           "eaug_tries": info.get("eaug_tries", 0)})
+                    extra={
+                        "suite": suite,
+                        "obs_mode": res.obs_mode,
+                        "policy": res.spec.label,
+                        "episode": j,
+                        "eaug_tries": info.get("eaug_tries", 0),
+                    },
+                )
                 pending[r][(task_index, j)] = Episode(data=v["data"], meta=meta, first_frame=v["first_frame"])
             flush(r)
             done += 1
@@ -352,13 +450,27 @@ def record_rollouts_many(requests: Sequence[RolloutRequest], suite: str, *,
         for r, res in enumerate(resolved):
             if len(lost[r]) == len(order[r]):
                 first = lost[r][0]
-                raise RuntimeError(f"{outs[r]}: every rollout episode was lost; the first "
-                                   f"({first['task_name']} episode 0): {first['reason']}\n{first['error']}")
-            stores[r] = _finish(tmps[r], {
-                "suite": suite, "policy": res.spec.label, "ema": res.spec.ema, "source": res.spec.source,
-                "round": round, "episodes_per_task": episodes, "tasks": [s.index for s in res.tasks],
-                "eaug": asdict(eaug) if eaug else None, "seed": seed, "obs_mode": res.obs_mode,
-                "horizon": horizon or res.tasks[0].horizon, "lost": lost[r]})
+                raise RuntimeError(
+                    f"{outs[r]}: every rollout episode was lost; the first "
+                    f"({first['task_name']} episode 0): {first['reason']}\n{first['error']}"
+                )
+            stores[r] = _finish(
+                tmps[r],
+                {
+                    "suite": suite,
+                    "policy": res.spec.label,
+                    "ema": res.spec.ema,
+                    "source": res.spec.source,
+                    "round": round,
+                    "episodes_per_task": episodes,
+                    "tasks": [s.index for s in res.tasks],
+                    "eaug": asdict(eaug) if eaug else None,
+                    "seed": seed,
+                    "obs_mode": res.obs_mode,
+                    "horizon": horizon or res.tasks[0].horizon,
+                    "lost": lost[r],
+                },
+            )
     return [TrajectoryStore.open(o) for o in outs]
 
 
@@ -375,5 +487,15 @@ def _finish(path: str, rollout_attrs: dict):
     return store
 
 
-__all__ = ["EpisodeOutcome", "EpisodeSpec", "PolicyError", "RolloutRequest", "episode_data", "episode_seed",
-           "policy_episode", "record_rollouts", "record_rollouts_many", "write_video"]
+__all__ = [
+    "EpisodeOutcome",
+    "EpisodeSpec",
+    "PolicyError",
+    "RolloutRequest",
+    "episode_data",
+    "episode_seed",
+    "policy_episode",
+    "record_rollouts",
+    "record_rollouts_many",
+    "write_video",
+]

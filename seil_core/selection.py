@@ -12,6 +12,7 @@ selection strategies do), so a new one is one decorated function:
 
 Ties in confidence are broken by episode index, so every scheme is deterministic given its seed.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -45,6 +46,7 @@ def register_scheme(name: str, *, needs_confidence: bool = True) -> Callable[[Sc
         if needs_confidence:
             NEEDS_CONFIDENCE.add(name)
         return fn
+
     return add
 
 
@@ -82,7 +84,9 @@ def check(scheme: str, k: int) -> None:
         raise SelectionError(f"k (episodes selected per task) must be >= 1, got {k}")
 
 
-def choose(store: TrajectoryStore, k: int = DEFAULT_K, scheme: str = DEFAULT_SCHEME, seed: int = 0) -> dict[int, list[int]]:
+def choose(
+    store: TrajectoryStore, k: int = DEFAULT_K, scheme: str = DEFAULT_SCHEME, seed: int = 0
+) -> dict[int, list[int]]:
     """Per task index: the store indices `scheme` selects among its successes, in the scheme's order."""
     check(scheme, k)
     metas = store.metas()
@@ -92,8 +96,10 @@ def choose(store: TrajectoryStore, k: int = DEFAULT_K, scheme: str = DEFAULT_SCH
         conf = np.array([np.nan if metas[i].confidence is None else metas[i].confidence for i in successes])
         if scheme in NEEDS_CONFIDENCE and np.isnan(conf).any():
             first = successes[int(np.argmax(np.isnan(conf)))]
-            raise SelectionError(f"{store.path}: episode {first} (task {metas[first].task_name}) has no confidence; "
-                                 f"scheme {scheme!r} needs scored rollouts (run `seil selector score` first)")
+            raise SelectionError(
+                f"{store.path}: episode {first} (task {metas[first].task_name}) has no confidence; "
+                f"scheme {scheme!r} needs scored rollouts (run `seil selector score` first)"
+            )
         if len(successes) <= k:
             picks = np.arange(len(successes)) if scheme == "uniform" else SCHEMES[scheme](conf, len(successes), None)
         else:
@@ -103,8 +109,9 @@ def choose(store: TrajectoryStore, k: int = DEFAULT_K, scheme: str = DEFAULT_SCH
     return chosen
 
 
-def select(scored_path: str | Path, out_path: str | Path, k: int = DEFAULT_K, scheme: str = DEFAULT_SCHEME,
-           seed: int = 0) -> TrajectoryStore:
+def select(
+    scored_path: str | Path, out_path: str | Path, k: int = DEFAULT_K, scheme: str = DEFAULT_SCHEME, seed: int = 0
+) -> TrajectoryStore:
     """The selected episodes of the scored store, task by task in the scheme's order, as a new store.
     Each keeps its metadata; `extra["selection"]` records {scheme, k, seed, rank}."""
     check(scheme, k)
@@ -113,6 +120,8 @@ def select(scored_path: str | Path, out_path: str | Path, k: int = DEFAULT_K, sc
     metas = src.metas()
     indices = [i for task in sorted(chosen) for i in chosen[task]]
     ranks = [r for task in sorted(chosen) for r in range(len(chosen[task]))]
-    extra = [{**metas[i].extra, "selection": {"scheme": scheme, "k": k, "seed": seed, "rank": r}}
-             for i, r in zip(indices, ranks)]
+    extra = [
+        {**metas[i].extra, "selection": {"scheme": scheme, "k": k, "seed": seed, "rank": r}}
+        for i, r in zip(indices, ranks)
+    ]
     return write_subset(src, indices, out_path, extra=extra)

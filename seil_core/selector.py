@@ -11,6 +11,7 @@ ablation) drops the image. Confidence = the softmax probability of the trajector
 On disk a selector is a folder: `selector.pt` (weights, config, known tasks, action normalisation)
 and `selector.json` (the same minus weights, plus training time and accuracies), readable alone.
 """
+
 from __future__ import annotations
 
 import json
@@ -46,7 +47,9 @@ class SelectorConfig(pydantic.BaseModel):
 
     variant: Literal["image", "sequence"] = "image"  # image: first frame + actions; sequence: actions only (ablation)
     image_size: int = pydantic.Field(128, ge=32)  # first frames are resized to this square size (px); LIBERO: 128
-    pretrained_path: Path | None = None  # local torchvision-style resnet18 state_dict; None = from scratch (never downloaded)
+    pretrained_path: Path | None = (
+        None  # local torchvision-style resnet18 state_dict; None = from scratch (never downloaded)
+    )
     action_hidden: int = pydantic.Field(128, ge=1)  # action MLP 7 -> h -> h, ReLU (paper: "MLP", size unstated)
     lstm_hidden: int = pydantic.Field(256, ge=1)  # LSTM hidden size (paper: 256)
     lstm_layers: int = pydantic.Field(2, ge=1)  # stacked LSTM layers (paper: 2)
@@ -120,10 +123,14 @@ class ResNet18(nn.Module):
         missing, unexpected = sorted(set(own) - set(sd)), sorted(set(sd) - set(own))
         wrong = sorted(k for k in set(own) & set(sd) if tuple(getattr(sd[k], "shape", ())) != tuple(own[k].shape))
         if missing or unexpected or wrong:
+
             def few(keys: list[str]) -> str:
                 return f"{keys[:4]}{' ...' if len(keys) > 4 else ''}"
-            raise SelectorError(f"{path}: not a torchvision resnet18 state_dict: missing {few(missing)}, "
-                                f"unexpected {few(unexpected)}, wrong shape {few(wrong)}")
+
+            raise SelectorError(
+                f"{path}: not a torchvision resnet18 state_dict: missing {few(missing)}, "
+                f"unexpected {few(unexpected)}, wrong shape {few(wrong)}"
+            )
         self.load_state_dict(sd)
 
 
@@ -138,8 +145,9 @@ class TrajectorySelector(nn.Module):
         self.image_encoder = ResNet18() if config.variant == "image" else None
         lstm_in = h + (ResNet18.out_dim if self.image_encoder is not None else 0)
         self.lstm = nn.LSTM(lstm_in, config.lstm_hidden, num_layers=config.lstm_layers, batch_first=True)
-        self.head = nn.Sequential(nn.Linear(config.lstm_hidden, config.head_hidden), nn.ReLU(),
-                                  nn.Linear(config.head_hidden, n_tasks))
+        self.head = nn.Sequential(
+            nn.Linear(config.lstm_hidden, config.head_hidden), nn.ReLU(), nn.Linear(config.head_hidden, n_tasks)
+        )
         self.register_buffer("pixel_mean", torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1))
         self.register_buffer("pixel_std", torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1))
 
@@ -169,15 +177,20 @@ class _Trajectories:
 def _read(store: TrajectoryStore, indices: list[int], need_frames: bool) -> _Trajectories:
     """Only 'action' and the first frames are read (a rollout store's per-step images are not)."""
     if need_frames and store.first_frame_shape is None:
-        raise SelectorError(f"{store.path}: the store has no first frames; the image selector needs one per "
-                            "episode (record them, or use --variant sequence)")
+        raise SelectorError(
+            f"{store.path}: the store has no first frames; the image selector needs one per "
+            "episode (record them, or use --variant sequence)"
+        )
     ends = store.episode_ends
     actions_all = store.read_key("action").astype(np.float32)
     starts = np.concatenate([[0], ends[:-1]])
     metas = store.metas()
     frames = store.first_frames()[indices] if need_frames and indices else None
-    return _Trajectories(actions=[actions_all[starts[i]:ends[i]] for i in indices], frames=frames,
-                         task_names=[metas[i].task_name for i in indices])
+    return _Trajectories(
+        actions=[actions_all[starts[i] : ends[i]] for i in indices],
+        frames=frames,
+        task_names=[metas[i].task_name for i in indices],
+    )
 
 
 def _images(frames: np.ndarray, image_size: int) -> torch.Tensor:
@@ -188,8 +201,9 @@ def _images(frames: np.ndarray, image_size: int) -> torch.Tensor:
     return x
 
 
-def _batch(trajs: _Trajectories, idx: np.ndarray, mean: np.ndarray, std: np.ndarray,
-           image_size: int | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+def _batch(
+    trajs: _Trajectories, idx: np.ndarray, mean: np.ndarray, std: np.ndarray, image_size: int | None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     seqs = [(trajs.actions[i] - mean) / std for i in idx]
     lengths = torch.tensor([len(s) for s in seqs])
     actions = torch.zeros(len(seqs), int(lengths.max()), seqs[0].shape[1])
@@ -228,8 +242,9 @@ class Selector:
 def _labels(names: list[str], known: list[str], where: str) -> np.ndarray:
     unknown = sorted(set(names) - set(known))
     if unknown:
-        raise SelectorError(f"{where}: task(s) {unknown} are not among the {len(known)} tasks the selector "
-                            f"was trained on ({known})")
+        raise SelectorError(
+            f"{where}: task(s) {unknown} are not among the {len(known)} tasks the selector was trained on ({known})"
+        )
     pos = {n: c for c, n in enumerate(known)}
     return np.array([pos[n] for n in names])
 
@@ -257,8 +272,15 @@ def _recompute_batchnorm(encoder: ResNet18, trajs: _Trajectories, image_size: in
         bn.momentum = 0.1
 
 
-def _fit(model: TrajectorySelector, train: _Trajectories, y: torch.Tensor, mean: np.ndarray, std: np.ndarray,
-         config: SelectorConfig, progress) -> list[dict]:
+def _fit(
+    model: TrajectorySelector,
+    train: _Trajectories,
+    y: torch.Tensor,
+    mean: np.ndarray,
+    std: np.ndarray,
+    config: SelectorConfig,
+    progress,
+) -> list[dict]:
     """Cross-entropy on the task labels with Adam; returns the loss and accuracy of each epoch."""
     rng = np.random.default_rng(config.seed)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
@@ -296,14 +318,22 @@ def _split(metas: list, holdout: int, where) -> tuple[list[int], list[int]]:
         return list(range(len(metas))), []
     short = {n: len(ix) for n, ix in by_task.items() if len(ix) <= holdout}
     if short:
-        raise SelectorError(f"{where}: holdout_per_task={holdout} leaves no training demo for {short} "
-                            "(demos per task); lower it or pass a validation store")
+        raise SelectorError(
+            f"{where}: holdout_per_task={holdout} leaves no training demo for {short} "
+            "(demos per task); lower it or pass a validation store"
+        )
     held = sorted(i for ix in by_task.values() for i in ix[-holdout:])
     return sorted(set(range(len(metas))) - set(held)), held
 
 
-def train_selector(demos_path: str | Path, out_dir: str | Path, config: SelectorConfig | None = None, *,
-                   val_path: str | Path | None = None, progress=None) -> Path:
+def train_selector(
+    demos_path: str | Path,
+    out_dir: str | Path,
+    config: SelectorConfig | None = None,
+    *,
+    val_path: str | Path | None = None,
+    progress=None,
+) -> Path:
     """Train a selector on the expert demos at `demos_path` and save it to the folder `out_dir`.
 
     Validation: on the store `val_path` if given, else on `config.holdout_per_task` demos per task
@@ -348,19 +378,36 @@ def train_selector(demos_path: str | Path, out_dir: str | Path, config: Selector
     val_acc = _accuracy(sel, val, _labels(val.task_names, task_names, val_source)) if val is not None else None
 
     summary = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "config": config.model_dump(mode="json"),
-        "task_names": task_names, "task_indices": sel.task_indices,
-        "demos": {"path": str(demos_path), "fingerprint": demos.fingerprint, "episodes": len(train_idx),
-                  "per_task": {n: sum(1 for t in train.task_names if t == n) for n in task_names}},
-        "train_seconds": seconds, "train_accuracy": train_acc,
-        "val_accuracy": val_acc, "val_source": val_source, "val_episodes": len(val.actions) if val else 0,
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "config": config.model_dump(mode="json"),
+        "task_names": task_names,
+        "task_indices": sel.task_indices,
+        "demos": {
+            "path": str(demos_path),
+            "fingerprint": demos.fingerprint,
+            "episodes": len(train_idx),
+            "per_task": {n: sum(1 for t in train.task_names if t == n) for n in task_names},
+        },
+        "train_seconds": seconds,
+        "train_accuracy": train_acc,
+        "val_accuracy": val_acc,
+        "val_source": val_source,
+        "val_episodes": len(val.actions) if val else 0,
         "history": history,
     }
     out_dir = Path(out_dir)
     with atomic_output(out_dir) as tmp:
         Path(tmp).mkdir(parents=True)
-        torch.save({"summary": summary, "state_dict": model.state_dict(), "action_mean": torch.from_numpy(sel.action_mean),
-                    "action_std": torch.from_numpy(sel.action_std)}, Path(tmp) / "selector.pt")
+        torch.save(
+            {
+                "summary": summary,
+                "state_dict": model.state_dict(),
+                "action_mean": torch.from_numpy(sel.action_mean),
+                "action_std": torch.from_numpy(sel.action_std),
+            },
+            Path(tmp) / "selector.pt",
+        )
         (Path(tmp) / "selector.json").write_text(json.dumps(summary, indent=2))
     return out_dir
 
@@ -369,21 +416,32 @@ def load_selector(selector_dir: str | Path) -> Selector:
     """The selector saved by `train_selector` in `selector_dir`, in eval mode."""
     path = Path(selector_dir) / "selector.pt"
     if not path.is_file():
-        raise SelectorError(f"{selector_dir}: no selector here (missing selector.pt; train one with `seil selector train`)")
+        raise SelectorError(
+            f"{selector_dir}: no selector here (missing selector.pt; train one with `seil selector train`)"
+        )
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
         summary = ckpt["summary"]
     except (OSError, RuntimeError, KeyError, TypeError, EOFError, pickle.UnpicklingError) as e:
         raise SelectorError(f"{path}: unreadable selector checkpoint ({e})") from None
     if summary.get("format") != FORMAT or summary.get("format_version") != FORMAT_VERSION:
-        raise SelectorError(f"{path}: format {summary.get('format')!r} v{summary.get('format_version')}; "
-                            f"this code reads {FORMAT!r} v{FORMAT_VERSION}")
+        raise SelectorError(
+            f"{path}: format {summary.get('format')!r} v{summary.get('format_version')}; "
+            f"this code reads {FORMAT!r} v{FORMAT_VERSION}"
+        )
     config = SelectorConfig.model_validate(summary["config"])
     model = TrajectorySelector(config, len(summary["task_names"]), action_dim=len(ckpt["action_mean"]))
     model.load_state_dict(ckpt["state_dict"])
     model.eval()
-    return Selector(model, config, summary["task_names"], summary["task_indices"],
-                    ckpt["action_mean"].numpy(), ckpt["action_std"].numpy(), Path(selector_dir))
+    return Selector(
+        model,
+        config,
+        summary["task_names"],
+        summary["task_indices"],
+        ckpt["action_mean"].numpy(),
+        ckpt["action_std"].numpy(),
+        Path(selector_dir),
+    )
 
 
 def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | Path) -> TrajectoryStore:
@@ -393,8 +451,10 @@ def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | P
     rollouts = open_finished(rollouts_path)
     indices = list(range(len(rollouts)))
     if indices and rollouts.keys["action"][0] != (len(sel.action_mean),):
-        raise SelectorError(f"{rollouts_path}: actions have per-step shape {rollouts.keys['action'][0]}; the "
-                            f"selector was trained on {len(sel.action_mean)}-dimensional actions")
+        raise SelectorError(
+            f"{rollouts_path}: actions have per-step shape {rollouts.keys['action'][0]}; the "
+            f"selector was trained on {len(sel.action_mean)}-dimensional actions"
+        )
     trajs = _read(rollouts, indices, sel.config.variant == "image")
     own = _labels(trajs.task_names, sel.task_names, f"{rollouts_path} (scored with {selector_dir})")
     confidence = sel.probabilities(trajs)[np.arange(len(indices)), own] if indices else np.zeros(0)
@@ -420,5 +480,15 @@ def describe(selector_dir: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
-__all__ = ["SelectorConfig", "SelectorError", "Selector", "TrajectorySelector", "ResNet18",
-           "train_selector", "load_selector", "score", "accuracy", "describe"]
+__all__ = [
+    "SelectorConfig",
+    "SelectorError",
+    "Selector",
+    "TrajectorySelector",
+    "ResNet18",
+    "train_selector",
+    "load_selector",
+    "score",
+    "accuracy",
+    "describe",
+]

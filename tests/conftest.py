@@ -1,6 +1,7 @@
 """Shared test helpers: small deterministic episodes (the content is a function of the index).
 
 Plain functions, no pytest import: the kill test's child process imports this module too."""
+
 from __future__ import annotations
 
 import os
@@ -26,10 +27,19 @@ def make_episode(i: int, *, T: int | None = None, img: int = 16, frame: bool = T
         "joint_states": rng.normal(size=(T, 7)).astype(np.float32),
         "agentview_rgb": rng.integers(0, 256, (T, img, img, 3), dtype=np.uint8),
     }
-    meta = EpisodeMeta(task_index=i % 3, task_name=f"task-{i % 3}", instruction=f"do task {i % 3}",
-                       source=("expert", "base", "ema")[i % 3], round=i % 2, init_state_index=i % 5, seed=i,
-                       success=i % 4 != 0, failure_reason="" if i % 4 else "timeout",
-                       eaug_offsets={"bowl": [0.01 * (i % 3), -0.02]}, extra={"i": i})
+    meta = EpisodeMeta(
+        task_index=i % 3,
+        task_name=f"task-{i % 3}",
+        instruction=f"do task {i % 3}",
+        source=("expert", "base", "ema")[i % 3],
+        round=i % 2,
+        init_state_index=i % 5,
+        seed=i,
+        success=i % 4 != 0,
+        failure_reason="" if i % 4 else "timeout",
+        eaug_offsets={"bowl": [0.01 * (i % 3), -0.02]},
+        extra={"i": i},
+    )
     return Episode(data=data, meta=meta, first_frame=data["agentview_rgb"][0].copy() if frame else None)
 
 

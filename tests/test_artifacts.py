@@ -1,5 +1,6 @@
 """The artifact root: run layout and path joining, locally and through an fsspec URL (memory://, the
 offline stand-in for s3://: both go through zarr's FsspecStore)."""
+
 from __future__ import annotations
 
 import uuid
@@ -10,7 +11,7 @@ import pytest
 from conftest import assert_same_episode, make_episode
 
 from seil_core.artifacts import ArtifactRoot
-from seil_core.store import StoreError, TrajectoryStore, concat, write_subset
+from seil_core.store import StoreError, concat, write_subset
 
 
 @pytest.fixture

@@ -1,4 +1,5 @@
 """Stage caching: a cached artifact is only served when it is exactly what its key promises."""
+
 import json
 
 import numpy as np
@@ -10,9 +11,13 @@ from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 
 def _store(path, n=2, value=0.0):
     s = TrajectoryStore.create(path, overwrite=True)
-    for i in range(n):
-        s.append(Episode(data={"action": np.full((5, 7), value, np.float32)},
-                         meta=EpisodeMeta(task_index=0, task_name="t", instruction="t", source="expert", success=True)))
+    for _ in range(n):
+        s.append(
+            Episode(
+                data={"action": np.full((5, 7), value, np.float32)},
+                meta=EpisodeMeta(task_index=0, task_name="t", instruction="t", source="expert", success=True),
+            )
+        )
     s.finalize()
     return s
 
@@ -35,11 +40,12 @@ def test_valid_output_rejects_deleted_overwritten_and_foreign(tmp_path):
     art = make_artifact("store", out, started=0.0, seconds=1.0)
     write_manifest(art, "key-1")
     assert valid_output(out, "key-1") == art
-    assert valid_output(out, "key-2") is None              # another config / input made it
-    _store(out, n=3)                                         # overwritten by another run
+    assert valid_output(out, "key-2") is None  # another config / input made it
+    _store(out, n=3)  # overwritten by another run
     assert valid_output(out, "key-1") is None
     import shutil
-    shutil.rmtree(out)                                       # deleted
+
+    shutil.rmtree(out)  # deleted
     assert valid_output(out, "key-1") is None
 
 
@@ -63,6 +69,6 @@ def test_valid_output_for_files_and_folders(tmp_path):
 def test_saturation():
     assert not saturated([0.4], 2)
     assert not saturated([0.4, 0.5, 0.6], 2)
-    assert not saturated([0.4, 0.6, 0.5], 2)     # round 1 improved, only one flat round since
-    assert saturated([0.4, 0.6, 0.5, 0.6], 2)    # two rounds without beating 0.6
+    assert not saturated([0.4, 0.6, 0.5], 2)  # round 1 improved, only one flat round since
+    assert saturated([0.4, 0.6, 0.5, 0.6], 2)  # two rounds without beating 0.6
     assert saturated([0.4, 0.4], 1)

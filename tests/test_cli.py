@@ -2,6 +2,7 @@
 line `error: <message>` with exit code 2 (bad input) or 1 (a failure); the E_aug magnitude is
 --eaug-magnitude everywhere, the old flags still work with a deprecation notice. No simulator runs
 here: the functions the commands call are replaced."""
+
 from __future__ import annotations
 
 import pydantic
@@ -12,16 +13,30 @@ from typer.testing import CliRunner
 from flows import cli
 from flows.cli import app
 
-COMMANDS = [["selector", "train"], ["selector", "score"], ["select"], ["pool", "merge"], ["train"], ["inspect"],
-            ["import-replay"], ["rollout"], ["eval"], ["demos"], ["import-libero"], ["evolve"], ["sweep"],
-            ["serve"], ["report"]]
+COMMANDS = [
+    ["selector", "train"],
+    ["selector", "score"],
+    ["select"],
+    ["pool", "merge"],
+    ["train"],
+    ["inspect"],
+    ["import-replay"],
+    ["rollout"],
+    ["eval"],
+    ["demos"],
+    ["import-libero"],
+    ["evolve"],
+    ["sweep"],
+    ["serve"],
+    ["report"],
+]
 
 
 @pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
 def test_every_command_has_help(command):
     res = CliRunner().invoke(app, [*command, "--help"])
     assert res.exit_code == 0, res.output
-    assert "--perturb" not in res.output and ("--eaug " not in res.output)   # hidden aliases
+    assert "--perturb" not in res.output and ("--eaug " not in res.output)  # hidden aliases
 
 
 def test_eaug_magnitude_is_one_flag():
@@ -32,6 +47,7 @@ def test_eaug_magnitude_is_one_flag():
 def _raises(err):
     def run(*args, **kwargs):
         raise err
+
     return run
 
 
@@ -60,10 +76,19 @@ def _errors():
     from seil_core.selector import SelectorError
     from seil_core.store import StoreDamage, StoreError
 
-    return [(StoreError("s.zarr: no such store"), 2), (StoreDamage("s.zarr: chunk 0\n altered"), 1),
-            (SelectorError("bad"), 2), (SelectionError("bad"), 2), (ConfigError("bad"), 2),
-            (PolicyError("bad"), 2), (LiberoImportError("bad"), 2), (ReportError("bad"), 2),
-            (DemoError("not enough"), 1), (EAugError("no placement"), 1), (_validation_error(), 2)]
+    return [
+        (StoreError("s.zarr: no such store"), 2),
+        (StoreDamage("s.zarr: chunk 0\n altered"), 1),
+        (SelectorError("bad"), 2),
+        (SelectionError("bad"), 2),
+        (ConfigError("bad"), 2),
+        (PolicyError("bad"), 2),
+        (LiberoImportError("bad"), 2),
+        (ReportError("bad"), 2),
+        (DemoError("not enough"), 1),
+        (EAugError("no placement"), 1),
+        (_validation_error(), 2),
+    ]
 
 
 def test_every_project_error_is_a_seil_error():
@@ -90,8 +115,9 @@ def test_an_expected_failure_is_one_line_and_its_code(monkeypatch, tmp_path, err
     for args in (["inspect", "x.zarr"], ["pool", "merge", "--pool", "a", "--add", "b", "--out", "c"]):
         res = CliRunner().invoke(app, args)
         assert res.exit_code == code, res.output
-        assert len(res.output.strip().splitlines()) == 1 and _error_lines(res.output) == \
-            [f"error: {' '.join(str(err).split())}"], res.output
+        assert len(res.output.strip().splitlines()) == 1 and _error_lines(res.output) == [
+            f"error: {' '.join(str(err).split())}"
+        ], res.output
 
 
 def test_a_bug_is_not_an_expected_failure(monkeypatch):
@@ -106,10 +132,10 @@ def test_fail_and_reported():
     assert e.value.exit_code == 2
     with pytest.raises(typer.Exit) as e:
         with cli.reported(RuntimeError):
-            raise typer.Exit(0)                   # click's exits are RuntimeErrors: passed through untouched
+            raise typer.Exit(0)  # click's exits are RuntimeErrors: passed through untouched
     assert e.value.exit_code == 0
     with pytest.raises(ValueError):
-        with cli.reported():                      # a ValueError only where a command names it
+        with cli.reported():  # a ValueError only where a command names it
             raise ValueError("x")
 
 
@@ -129,6 +155,7 @@ def calls(monkeypatch):
         def run(*args, **kwargs):
             seen[name] = kwargs["eaug"]
             return value
+
         return run
 
     results = {"policy": "expert", "initial_states": "official", "tasks": [], "mean_success_rate": 0.0, "videos": []}
@@ -139,9 +166,11 @@ def calls(monkeypatch):
     return seen
 
 
-BASE = {"rollout": ["rollout", "--policy", "expert", "--suite", "libero_object", "--out", "r.zarr"],
-        "eval": ["eval", "--policy", "expert", "--suite", "libero_object"],
-        "demos": ["demos", "--suite", "libero_object", "--shots", "1", "--out", "d.zarr"]}
+BASE = {
+    "rollout": ["rollout", "--policy", "expert", "--suite", "libero_object", "--out", "r.zarr"],
+    "eval": ["eval", "--policy", "expert", "--suite", "libero_object"],
+    "demos": ["demos", "--suite", "libero_object", "--shots", "1", "--out", "d.zarr"],
+}
 OLD = {"rollout": "--perturb", "eval": "--perturb", "demos": "--eaug"}
 
 
@@ -159,5 +188,5 @@ def test_eaug_magnitude_and_its_deprecated_alias(calls, command):
     assert f"warning: {OLD[command]} is deprecated; use --eaug-magnitude" in res.output
     res = runner.invoke(app, [*BASE[command], OLD[command], "0.01", "--eaug-magnitude", "0.02"])
     assert res.exit_code == 2 and _error_lines(res.output) == [
-        f"error: {OLD[command]} 0.01 and --eaug-magnitude 0.02: two E_aug magnitudes given; pass only "
-        "--eaug-magnitude"], res.output
+        f"error: {OLD[command]} 0.01 and --eaug-magnitude 0.02: two E_aug magnitudes given; pass only --eaug-magnitude"
+    ], res.output

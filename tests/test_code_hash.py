@@ -1,5 +1,6 @@
 """The code part of a stage's cache key is derived from the code: every project module the stage
 body imports, directly or transitively, and the body's own source with the helpers it names."""
+
 from __future__ import annotations
 
 import ast
@@ -22,8 +23,15 @@ from flows.stages import STAGES, Stage, stages_code
 # What the hand-kept lists named before the code part was derived: still all in.
 OLD_LISTS = {
     "expert-demos": {"seil_core.demos", "envs.experts", "envs.libero_env", "envs.eaug"},
-    "train-policy": {"seil_core.train", "seil_core.policy", "seil_core.policy_config", "seil_core.ema",
-                     "seil_core.normalize", "seil_core.dataset", "seil_core.language"},
+    "train-policy": {
+        "seil_core.train",
+        "seil_core.policy",
+        "seil_core.policy_config",
+        "seil_core.ema",
+        "seil_core.normalize",
+        "seil_core.dataset",
+        "seil_core.language",
+    },
     "record": {"seil_core.rollout", "seil_core.actors", "seil_core.policy", "envs.libero_env", "envs.eaug"},
     "train-selector": {"seil_core.selector"},
     "select": {"seil_core.selector", "seil_core.selection"},
@@ -65,9 +73,15 @@ def test_modules_are_derived_not_listed():
     for name, old in OLD_LISTS.items():
         assert old <= mods[name], name
         assert all(m.partition(".")[0] in mods[name] for m in mods[name]), name  # parent packages
-    assert "flows.stages" not in mods["evaluate"]           # only its body and helpers, below
-    assert code_closure(STAGES["evaluate"].body).parts == ("eval_body", "_PROGRESS", "_checkpoint", "_progress",
-                                                           "_side_by_side_workers", "round_sr")
+    assert "flows.stages" not in mods["evaluate"]  # only its body and helpers, below
+    assert code_closure(STAGES["evaluate"].body).parts == (
+        "eval_body",
+        "_PROGRESS",
+        "_checkpoint",
+        "_progress",
+        "_side_by_side_workers",
+        "round_sr",
+    )
     assert code_closure(STAGES["train-policy"].body).parts == ("train_body", "_PROGRESS", "_progress")
     assert "envs.eaug" not in mods["train-policy"]
     for name in ("train-policy", "train-selector", "select", "merge-pool"):  # of envs/ only the error base
@@ -91,11 +105,11 @@ def test_comment_in_a_module_changes_exactly_the_stages_that_import_it(tree):
     """For every stage and every module of its set, a comment line added to that module changes the
     stage's code hash and key; for every stage whose set lacks the module, nothing changes."""
     sets = {name: set(code_closure(s.body, tree).modules) for name, s in STAGES.items()}
-    assert sets == {name: set(s.modules) for name, s in STAGES.items()}   # the copy is the tree
+    assert sets == {name: set(s.modules) for name, s in STAGES.items()}  # the copy is the tree
     base, base_keys = _hashes(tree), _keys(tree)
     union = set().union(*sets.values())
     outside = {"flows.evolve", "flows.caching", "flows.sweep", "flows.cli", "flows.progress"}
-    assert not outside & union                               # modules no stage imports
+    assert not outside & union  # modules no stage imports
     pairs_outside = 0
     for module in sorted(union | outside):
         f = _file(tree, module)
@@ -113,7 +127,7 @@ def test_comment_in_a_module_changes_exactly_the_stages_that_import_it(tree):
             assert (keys[name] != base_keys[name]) == inside, (name, module)
             pairs_outside += not inside
     assert pairs_outside > 0
-    assert _hashes(tree) == base                             # restored
+    assert _hashes(tree) == base  # restored
 
 
 _FAKE = {
@@ -162,8 +176,16 @@ def test_import_resolution(tmp_path):
     closure = code_closure(body, tmp_path)
     assert closure.module == "flows.fake"
     assert closure.parts == ("body", "_NAME", "helper")
-    assert closure.modules == ("envs", "envs.eaug", "flows", "flows.helper_mod", "flows.sub", "seil_core",
-                               "seil_core.artifacts", "seil_core.store")
+    assert closure.modules == (
+        "envs",
+        "envs.eaug",
+        "flows",
+        "flows.helper_mod",
+        "flows.sub",
+        "seil_core",
+        "seil_core.artifacts",
+        "seil_core.store",
+    )
     before = code_hash(body, tmp_path)
     for rel in ("seil_core/config.py", "envs/workers.py"):  # not run by the body: no change
         (tmp_path / rel).write_text(_FAKE[rel] + "# edited\n")
@@ -177,6 +199,7 @@ def test_import_resolution(tmp_path):
 
 def _stand_in(cfg, out):
     from seil_core.pool import merge
+
     return merge, stage_key
 
 
@@ -201,9 +224,11 @@ def test_hashes_are_the_same_in_another_process():
     ns: dict = {}
     exec(_STUCK, ns)
     here = {**{name: s.code for name, s in STAGES.items()}, "stuck": code_hash(ns["stuck"])}
-    code = ("import json\nfrom flows.stages import STAGES\nfrom flows.caching import code_hash\nns = {}\n"
-            f"exec({_STUCK!r}, ns)\n"
-            "print(json.dumps({**{n: s.code for n, s in STAGES.items()}, 'stuck': code_hash(ns['stuck'])}))")
+    code = (
+        "import json\nfrom flows.stages import STAGES\nfrom flows.caching import code_hash\nns = {}\n"
+        f"exec({_STUCK!r}, ns)\n"
+        "print(json.dumps({**{n: s.code for n, s in STAGES.items()}, 'stuck': code_hash(ns['stuck'])}))"
+    )
     p = subprocess.run([sys.executable, "-c", code], cwd=PROJECT_ROOT, text=True, capture_output=True, timeout=120)
     assert p.returncode == 0, p.stderr[-3000:]
     assert json.loads(p.stdout.strip().splitlines()[-1]) == here
@@ -218,14 +243,17 @@ def _insert_comment(f: Path, function: str) -> None:
     f.write_text("".join(lines))
 
 
-@pytest.mark.parametrize("function, changed", [
-    ("eval_body", {"evaluate"}),
-    ("demos_body", {"expert-demos"}),
-    ("_checkpoint", {"record", "evaluate"}),                 # a helper both bodies call
-    ("round_sr", {"evaluate"}),
-    ("say", set()),                                          # flows/stages.py code no body runs
-    ("stage_task", set()),
-])
+@pytest.mark.parametrize(
+    "function, changed",
+    [
+        ("eval_body", {"evaluate"}),
+        ("demos_body", {"expert-demos"}),
+        ("_checkpoint", {"record", "evaluate"}),  # a helper both bodies call
+        ("round_sr", {"evaluate"}),
+        ("say", set()),  # flows/stages.py code no body runs
+        ("stage_task", set()),
+    ],
+)
 def test_body_and_helper_edits_change_the_stages_that_run_them(tree, function, changed):
     base = _hashes(tree)
     _insert_comment(tree / "flows" / "stages.py", function)
@@ -240,8 +268,13 @@ def _body_imports(stage: Stage) -> list[str]:
     closure = code_closure(stage.body)
     tree = ast.parse(Path(sys.modules[closure.module].__file__).read_text())
     defs = {n.name: n for n in tree.body if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))}
-    return [ast.unparse(n) for part in closure.parts if part in defs
-            for n in ast.walk(defs[part]) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    return [
+        ast.unparse(n)
+        for part in closure.parts
+        if part in defs
+        for n in ast.walk(defs[part])
+        if isinstance(n, (ast.Import, ast.ImportFrom))
+    ]
 
 
 def _third_party(modules) -> list[str]:
@@ -302,10 +335,9 @@ def test_runtime_imports_are_within_the_derived_set():
     be larger; and flows.stages' own top-level imports are not part of a stage's code (the body
     uses none of them but in annotations), so they are not imported here."""
     plan = {name: (_body_imports(s), list(s.modules)) for name, s in STAGES.items()}
-    assert all(imports for imports, _ in plan.values())      # every body imports lazily
+    assert all(imports for imports, _ in plan.values())  # every body imports lazily
     union = sorted({m for _, modules in plan.values() for m in modules})
-    code = (f"PACKAGES = {set(PROJECT_PACKAGES)!r}\nTHIRD_PARTY = {_third_party(union)!r}\n"
-            f"PLAN = {plan!r}\n" + _PROBE)
+    code = f"PACKAGES = {set(PROJECT_PACKAGES)!r}\nTHIRD_PARTY = {_third_party(union)!r}\nPLAN = {plan!r}\n" + _PROBE
     p = subprocess.run([sys.executable, "-c", code], cwd=PROJECT_ROOT, text=True, capture_output=True, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     seen = json.loads(p.stdout.strip().splitlines()[-1])

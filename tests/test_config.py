@@ -1,4 +1,5 @@
 """Run configs: every shipped YAML validates; bad values are refused naming the field."""
+
 from pathlib import Path
 
 import pytest
@@ -25,8 +26,7 @@ def test_shipped_sweeps_expand(path):
     from flows.sweep import load_sweep
 
     sweep, runs = load_sweep(path)
-    assert len(runs) == (len(sweep.seeds) * len(sweep.suites or [None]) * len(sweep.shots or [None])
-                         * len(sweep.rows))
+    assert len(runs) == (len(sweep.seeds) * len(sweep.suites or [None]) * len(sweep.shots or [None]) * len(sweep.rows))
 
 
 def test_ablation_rows_differ_only_where_named():
@@ -38,16 +38,19 @@ def test_ablation_rows_differ_only_where_named():
     assert row["maug"] and not row["eaug"] and not row["use_selector"]
 
 
-@pytest.mark.parametrize("text, field", [
-    ("suite: libero_99", "suite"),
-    ("shots: 0", "shots"),
-    ("k: -1", "k"),
-    ("scheme: random", "scheme"),
-    ("tasks: [3, 12]", "tasks"),
-    ("eaug_magnitude: 5", "eaug_magnitude"),
-    ("rolouts_per_model: 10", "rolouts_per_model"),
-    ("tasks: [2]", "use_selector"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("suite: libero_99", "suite"),
+        ("shots: 0", "shots"),
+        ("k: -1", "k"),
+        ("scheme: random", "scheme"),
+        ("tasks: [3, 12]", "tasks"),
+        ("eaug_magnitude: 5", "eaug_magnitude"),
+        ("rolouts_per_model: 10", "rolouts_per_model"),
+        ("tasks: [2]", "use_selector"),
+    ],
+)
 def test_bad_values_name_the_field(tmp_path, text, field):
     p = tmp_path / "bad.yaml"
     p.write_text(text + "\n")

@@ -6,6 +6,7 @@ worker processes, saw different perturbed scenes for the same seed (issue 15).
 The cases are episodes whose first placement is rejected and redrawn for several objects at once;
 PYTHONHASHSEED 0 and 2 ordered those objects differently (offsets and tries differed) before the fix.
 """
+
 from __future__ import annotations
 
 import json
@@ -50,17 +51,28 @@ print("RESULT " + json.dumps(out))
 
 def _perturb_in_subprocesses() -> list[dict]:
     arg = json.dumps([SUITE, TASK, EAUG.magnitude, CASES])
-    procs = [subprocess.Popen([sys.executable, "-c", _CHILD, arg], cwd=REPO, text=True,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              env={**os.environ, "PYTHONHASHSEED": h, "OMP_NUM_THREADS": "1",
-                                   "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
-             for h in HASH_SEEDS]  # run side by side
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _CHILD, arg],
+            cwd=REPO,
+            text=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env={
+                **os.environ,
+                "PYTHONHASHSEED": h,
+                "OMP_NUM_THREADS": "1",
+                "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+            },
+        )
+        for h in HASH_SEEDS
+    ]  # run side by side
     out = []
     for h, p in zip(HASH_SEEDS, procs):
         stdout, stderr = p.communicate(timeout=300)
         assert p.returncode == 0, f"PYTHONHASHSEED={h}: {stderr[-3000:]}"
         line = [x for x in stdout.splitlines() if x.startswith("RESULT ")][-1]
-        out.append(json.loads(line[len("RESULT "):]))
+        out.append(json.loads(line[len("RESULT ") :]))
     return out
 
 
@@ -82,8 +94,9 @@ def test_offsets_and_observations_do_not_depend_on_the_process_hash_seed():
 
 
 def _starts(result: dict) -> list[tuple]:
-    return [(e["task_index"], e["episode"], e["init_state_index"], e["seed"], e["eaug_offsets"])
-            for e in result["episodes"]]
+    return [
+        (e["task_index"], e["episode"], e["init_state_index"], e["seed"], e["eaug_offsets"]) for e in result["episodes"]
+    ]
 
 
 def test_base_and_ema_evaluations_in_different_worker_processes_get_the_same_offsets(monkeypatch):
@@ -94,8 +107,7 @@ def test_base_and_ema_evaluations_in_different_worker_processes_get_the_same_off
         monkeypatch.setenv("PYTHONHASHSEED", h)  # inherited by the worker spawned on first use
         with WorkerPool(1, policy_episode) as pool:
             kw = dict(tasks=[TASK], episodes=2, horizon=1, pool=pool, ema=ema)
-            results[ema] = (evaluate(ZeroActor, SUITE, eaug=EAUG, seed=1, **kw),
-                            evaluate(ZeroActor, SUITE, **kw))
+            results[ema] = (evaluate(ZeroActor, SUITE, eaug=EAUG, seed=1, **kw), evaluate(ZeroActor, SUITE, **kw))
     (base, base_official), (ema, ema_official) = results[False], results[True]
     assert not any(e["lost"] for r in (base, ema) for e in r["episodes"])
     assert _starts(base) == _starts(ema)

@@ -1,4 +1,5 @@
 """LIBERO suites and LiberoEnv against the real simulator (one task, a few steps each)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -35,8 +36,7 @@ def test_suites_have_ten_tasks_with_instructions_and_50_init_states():
             states = init_states(suite, t.index)
             assert states.shape[0] == 50 and states.dtype == np.float64
             assert get_task(suite, t.name) == t
-    assert list_tasks("libero_object")[0].instruction == (
-        "pick up the alphabet soup and place it in the basket")
+    assert list_tasks("libero_object")[0].instruction == ("pick up the alphabet soup and place it in the basket")
 
 
 def test_suite_lookups_from_threads_leave_stdout_alone(monkeypatch):
@@ -90,7 +90,11 @@ def test_unknown_suite_or_task_lists_valid_names():
 
 def test_object_states_size_is_fixed_per_suite():
     assert {s: object_states_size(s) for s in SUITES} == {
-        "libero_spatial": 16, "libero_object": 16, "libero_goal": 16, "libero_10": 32}
+        "libero_spatial": 16,
+        "libero_object": 16,
+        "libero_goal": 16,
+        "libero_10": 32,
+    }
 
 
 def test_state_obs_keys_shapes_dtypes(env):
@@ -126,8 +130,7 @@ def test_reset_to_init_state_is_reproducible(env):
         env.step(np.r_[rng.uniform(-1, 1, 6), 1.0])
     env.reset(3)
     np.testing.assert_array_equal(env.get_state(), first)
-    assert env.last_reset_info == {"init_state_index": 3, "eaug_offsets": {}, "eaug_tries": 0,
-                                   "seed": None}
+    assert env.last_reset_info == {"init_state_index": 3, "eaug_offsets": {}, "eaug_tries": 0, "seed": None}
     env.reset(5)
     assert not np.allclose(env.get_state(), first)
     official = init_states("libero_object", 3)[3]
@@ -188,8 +191,11 @@ def test_eaug_deterministic_bounded_z_kept(env):
 
 
 def test_eaug_gives_up_with_a_clear_error(env):
-    with pytest.raises(EAugError, match=r"libero_object/pick_up_the_alphabet_soup.* init_state 4 "
-                                        r"seed 3 in 2 tries"):
+    with pytest.raises(
+        EAugError,
+        match=r"libero_object/pick_up_the_alphabet_soup.* init_state 4 "
+        r"seed 3 in 2 tries",
+    ):
         env.reset(4, eaug=EAug(max_tries=2, max_drift=0.0), seed=3)  # every settle "drifts"
     with pytest.raises(ValueError, match="magnitude"):
         EAug(magnitude=-0.01)
@@ -202,7 +208,7 @@ def test_success_false_at_reset_true_with_object_in_basket(env):
     state = env.get_state()
     a = _qadr(env, "alphabet_soup_1")
     basket = env.object_pose("basket_1_contain_region")[0]
-    state[1 + a:1 + a + 3] = basket + [0.0, 0.0, 0.03]  # state = [time, qpos, qvel]
+    state[1 + a : 1 + a + 3] = basket + [0.0, 0.0, 0.03]  # state = [time, qpos, qvel]
     env.reset_to(state)
     for _ in range(10):
         obs, done, info = env.step(np.zeros(7))
@@ -228,11 +234,13 @@ def test_horizon_ends_the_episode(env):
 def test_gripper_holds_only_at_exactly_zero(env):
     """Why the policy snaps its gripper command (seil_core.policy.snap_gripper): robosuite's Panda
     gripper integrates the action's sign, so a small positive value closes the hand like +1."""
+
     def width_after(g: float, steps: int = 8) -> float:
         env.reset(0)
         for _ in range(steps):
             env.step(np.array([0, 0, 0, 0, 0, 0, g]))
         return float(np.sum(np.abs(env.gripper_qpos())))
+
     open_width = width_after(0.0)
     assert open_width > 0.035  # held fully open
     assert width_after(0.02) < open_width - 0.02  # a "small" 0.02 closes it

@@ -1,5 +1,6 @@
 """Evaluation by LIBERO's protocol against the real simulator: the scripted expert (the simulator's
 own success rate), a failing all-zero actor, the E_aug robustness view, videos, the CLI."""
+
 from __future__ import annotations
 
 import json
@@ -35,8 +36,9 @@ def test_expert_succeeds_on_official_states(pool):
 
 
 def test_videos_of_the_first_episodes_decode_right_way_up(pool, tmp_path):
-    r = evaluate(ZeroActor, SUITE, tasks=[0], episodes=2, horizon=4, videos=1, video_dir=tmp_path / "v",
-                 video_size=64, pool=pool)
+    r = evaluate(
+        ZeroActor, SUITE, tasks=[0], episodes=2, horizon=4, videos=1, video_dir=tmp_path / "v", video_size=64, pool=pool
+    )
     # only the first episode has a video; it decodes, one frame per step plus the first
     assert [e["video"] is not None for e in r["episodes"]] == [True, False]
     assert [p.name for p in (tmp_path / "v").iterdir()] == [f"task00-{r['tasks'][0]['task_name']}-ep000.mp4"]
@@ -78,8 +80,23 @@ def test_cli_eval_writes_json_and_refuses_to_overwrite(tmp_path):
     from flows.cli import app
 
     out = tmp_path / "eval.json"
-    args = ["eval", "--policy", "expert", "--suite", SUITE, "--tasks", "0", "--episodes", "1", "--horizon", "2",
-            "--workers", "1", "--out", str(out)]
+    args = [
+        "eval",
+        "--policy",
+        "expert",
+        "--suite",
+        SUITE,
+        "--tasks",
+        "0",
+        "--episodes",
+        "1",
+        "--horizon",
+        "2",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     r = json.loads(out.read_text())

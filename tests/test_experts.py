@@ -1,5 +1,6 @@
 """Scripted experts: pure geometry helpers, and a few real episodes (one libero_object and one
 libero_spatial task, two initial states each) that must succeed by LIBERO's own check."""
+
 import math
 
 import numpy as np

@@ -1,5 +1,6 @@
 """The round DAG resumes: SIGKILL mid-stage, re-run, only unfinished stages run; a stale artifact
 re-runs its producer and what follows instead of being served from the cache."""
+
 import json
 import os
 import signal
@@ -9,8 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import TINY_RUN as TINY
+
 from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 
 REPO = Path(__file__).resolve().parents[1]
@@ -19,10 +20,26 @@ pytestmark = pytest.mark.slow
 
 
 def _evolve(tmp_path, env, **popen):
-    cmd = [str(Path(sys.executable).with_name("seil")), "evolve", "--config", str(tmp_path / "tiny.yaml"),
-           "--name", "tiny", "--root", str(tmp_path / "art")]
-    return subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True, **popen)
+    cmd = [
+        str(Path(sys.executable).with_name("seil")),
+        "evolve",
+        "--config",
+        str(tmp_path / "tiny.yaml"),
+        "--name",
+        "tiny",
+        "--root",
+        str(tmp_path / "art"),
+    ]
+    return subprocess.Popen(
+        cmd,
+        env=env,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+        **popen,
+    )
 
 
 def _cached(run_dir: Path) -> dict[str, bool]:
@@ -68,8 +85,13 @@ def test_kill_resume_and_stale_artifact(tmp_path):
     fake = TrajectoryStore.create(selected, overwrite=True)
     src = TrajectoryStore.open(run_dir / "demos.zarr")
     ep = src.episode(0)
-    fake.append(Episode(data=ep.data, first_frame=ep.first_frame,
-                        meta=EpisodeMeta(**{**ep.meta.model_dump(), "source": "base", "round": 0})))
+    fake.append(
+        Episode(
+            data=ep.data,
+            first_frame=ep.first_frame,
+            meta=EpisodeMeta(**{**ep.meta.model_dump(), "source": "base", "round": 0}),
+        )
+    )
     fake_fp = fake.finalize()
     out, _ = _evolve(tmp_path, env).communicate(timeout=900)
     assert "round 1: SR base" in out, out
@@ -103,7 +125,8 @@ def test_control_retrains_the_unchanged_pool_with_the_next_seed(tmp_path):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert list(summary["run_stages"]) == ["expert-demos"]  # no selector: nothing is selected
     assert [sorted(r["stages"]) for r in summary["rounds"]] == [
-        ["evaluate-base", "evaluate-ema", "train-policy"]] * 2, summary["rounds"]
+        ["evaluate-base", "evaluate-ema", "train-policy"]
+    ] * 2, summary["rounds"]
     assert "round 0:" in out and "pool -> 2 episodes" in out, out  # the 2 expert demos, unchanged
     assert not list(run_dir.glob("round-*/rollouts-*")) and not list(run_dir.glob("round-*/pool.zarr"))
     weights = [sorted((run_dir / f"round-{k:03d}" / "policy").rglob("*.pt")) for k in (0, 1)]
@@ -181,9 +204,15 @@ def test_sigterm_interrupts_the_stages_running_side_by_side(tmp_path):
     (tmp_path / "tiny.yaml").write_text(TINY)
     (tmp_path / "stuck.py").write_text("import time\n\ndef sleeper(env, job):\n    time.sleep(3600)\n")
     env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
-    proc = subprocess.Popen([sys.executable, "-c", STUCK_EVALUATIONS, str(tmp_path / "tiny.yaml"),
-                             str(tmp_path / "art"), str(tmp_path)], env=env, cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STUCK_EVALUATIONS, str(tmp_path / "tiny.yaml"), str(tmp_path / "art"), str(tmp_path)],
+        env=env,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     seen, lines = set(), []
     try:
         for line in proc.stdout:  # the evolve's progress lines, until both evaluations have started

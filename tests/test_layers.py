@@ -2,6 +2,7 @@
 `seil_core/` (the method) builds on `envs/` and imports nothing from `flows/` or prefect; `flows/`
 (Prefect, the `seil` command line) sits on top. Checked on every module's source, imports inside
 functions and under TYPE_CHECKING included (the code imports lazily)."""
+
 from __future__ import annotations
 
 import ast
@@ -27,13 +28,17 @@ def imported(source: str, module: str, is_package: bool) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             if node.level:  # relative: resolved against the importing module's package
                 pkg = (module if is_package else module.rpartition(".")[0]).split(".")
-                pkg = pkg[:len(pkg) - (node.level - 1)]
+                pkg = pkg[: len(pkg) - (node.level - 1)]
                 found.add(".".join([*pkg, *([node.module] if node.module else [])]))
             else:
                 found.add(node.module)
-        elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", None)) in (
-                "import_module", "__import__") and node.args and isinstance(node.args[0], ast.Constant):
-            found.add(str(node.args[0].value))                  # importlib.import_module("flows.x")
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", None)) in ("import_module", "__import__")
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+        ):
+            found.add(str(node.args[0].value))  # importlib.import_module("flows.x")
     return found
 
 
@@ -46,8 +51,10 @@ def violations(root: Path = ROOT) -> list[str]:
             module = ".".join(parts[:-1] if is_package else parts)
             for name in sorted(imported(f.read_text(), module, is_package)):
                 if name.partition(".")[0] in forbidden:
-                    out.append(f"{f.relative_to(root)}: imports {name} ({layer}/ must not import "
-                               f"{', '.join(sorted(forbidden))})")
+                    out.append(
+                        f"{f.relative_to(root)}: imports {name} ({layer}/ must not import "
+                        f"{', '.join(sorted(forbidden))})"
+                    )
     return out
 
 
@@ -60,14 +67,17 @@ def test_every_module_is_checked():
     assert len(list((ROOT / "envs").rglob("*.py"))) > 5 and len(list((ROOT / "seil_core").rglob("*.py"))) > 10
 
 
-@pytest.mark.parametrize("layer, source, bad", [
-    ("envs", "from seil_core.store import TrajectoryStore\n", "seil_core.store"),
-    ("envs", "def f():\n    from seil_core.store import Episode\n", "seil_core.store"),   # inside a function
-    ("envs", "import flows.cli\n", "flows.cli"),
-    ("seil_core", "def f():\n    from flows.cli import _fail\n", "flows.cli"),
-    ("seil_core", "from prefect import flow\n", "prefect"),
-    ("seil_core", "import importlib\nimportlib.import_module('flows.stages')\n", "flows.stages"),
-])
+@pytest.mark.parametrize(
+    "layer, source, bad",
+    [
+        ("envs", "from seil_core.store import TrajectoryStore\n", "seil_core.store"),
+        ("envs", "def f():\n    from seil_core.store import Episode\n", "seil_core.store"),  # inside a function
+        ("envs", "import flows.cli\n", "flows.cli"),
+        ("seil_core", "def f():\n    from flows.cli import _fail\n", "flows.cli"),
+        ("seil_core", "from prefect import flow\n", "prefect"),
+        ("seil_core", "import importlib\nimportlib.import_module('flows.stages')\n", "flows.stages"),
+    ],
+)
 def test_a_wrong_way_import_is_found(tmp_path, layer, source, bad):
     """The old layout's imports (envs/demos.py writing stores through seil_core.store, envs/cli.py
     importing seil_core.cli) and their kin are reported."""

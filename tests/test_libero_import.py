@@ -1,12 +1,13 @@
 """`seil import-libero`: official LIBERO HDF5 files (written here in that layout) into the store."""
+
 import json
 
 import h5py
 import numpy as np
 import pytest
 
-from seil_core.libero_import import LiberoImportError, import_libero, spread_indices
 from envs.suites import list_tasks
+from seil_core.libero_import import LiberoImportError, import_libero, spread_indices
 from seil_core.store import TrajectoryStore
 
 

@@ -1,4 +1,5 @@
 """The policy network, its config, the EMA, normalisation and the inference runner (no training)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,12 +9,28 @@ from torch import nn
 
 from seil_core.ema import EMA
 from seil_core.normalize import Normalizer
-from seil_core.policy import (BakuPolicy, PolicyError, PolicyRunner, TemporalAggregator, load_policy,
-                              resize_images, snap_gripper)
+from seil_core.policy import (
+    BakuPolicy,
+    PolicyError,
+    PolicyRunner,
+    TemporalAggregator,
+    load_policy,
+    resize_images,
+    snap_gripper,
+)
 from seil_core.policy_config import PolicyConfig
 
-TINY = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, image_channels=8,
-            image_size=32, lang_encoder="learned")
+TINY = dict(
+    n_layer=1,
+    n_head=2,
+    n_embd=32,
+    repr_dim=32,
+    lang_hidden=32,
+    lang_dim=16,
+    image_channels=8,
+    image_size=32,
+    lang_encoder="learned",
+)
 DIMS = {"joint_states": 7, "gripper_states": 2, "ee_states": 6, "object_states": 16}
 
 
@@ -30,24 +47,37 @@ def test_presets():
     paper = PolicyConfig.preset("paper")
     assert (paper.obs_mode, paper.image_size, paper.image_keys) == ("rgb", 128, ("agentview_rgb", "eye_in_hand_rgb"))
     assert (paper.n_layer, paper.n_head, paper.n_embd, paper.dropout, paper.chunk) == (8, 4, 256, 0.1, 10)
-    assert (paper.batch_size, paper.lr, paper.weight_decay, paper.ema_decay, paper.history) == (64, 1e-4, 1e-4, 0.999, 1)
+    assert (paper.batch_size, paper.lr, paper.weight_decay, paper.ema_decay, paper.history) == (
+        64,
+        1e-4,
+        1e-4,
+        0.999,
+        1,
+    )
     assert (paper.repr_dim, paper.lang_dim, paper.lang_hidden, paper.temporal_k) == (512, 384, 512, 0.01)
     cpu = PolicyConfig.preset("cpu")
     assert cpu.obs_mode == "state" and cpu.obs_keys == ("joint_states", "gripper_states", "ee_states", "object_states")
-    assert PolicyConfig.preset("cpu", obs_mode="rgb").obs_keys == ("agentview_rgb", "eye_in_hand_rgb",
-                                                                  "joint_states", "gripper_states")
+    assert PolicyConfig.preset("cpu", obs_mode="rgb").obs_keys == (
+        "agentview_rgb",
+        "eye_in_hand_rgb",
+        "joint_states",
+        "gripper_states",
+    )
 
 
-@pytest.mark.parametrize("bad, match", [
-    (dict(dropout=1.5), "dropout must be in \\[0, 1\\), got 1.5"),
-    (dict(n_embd=30, n_head=4), "n_embd \\(30\\) must be divisible by n_head \\(4\\)"),
-    (dict(image_size=100), "multiple of 8.*got 100"),
-    (dict(chunk=0), "chunk must be >= 1, got 0"),
-    (dict(ema_decay=1.0), "ema_decay must be in \\[0, 1\\), got 1.0"),
-    (dict(lr=0), "lr must be > 0, got 0"),
-    (dict(obs_mode="depth"), "depth"),
-    (dict(learning_rate=1e-3), "learning_rate"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (dict(dropout=1.5), "dropout must be in \\[0, 1\\), got 1.5"),
+        (dict(n_embd=30, n_head=4), "n_embd \\(30\\) must be divisible by n_head \\(4\\)"),
+        (dict(image_size=100), "multiple of 8.*got 100"),
+        (dict(chunk=0), "chunk must be >= 1, got 0"),
+        (dict(ema_decay=1.0), "ema_decay must be in \\[0, 1\\), got 1.0"),
+        (dict(lr=0), "lr must be > 0, got 0"),
+        (dict(obs_mode="depth"), "depth"),
+        (dict(learning_rate=1e-3), "learning_rate"),
+    ],
+)
 def test_config_errors_name_the_value(bad, match):
     with pytest.raises(ValueError, match=match):
         PolicyConfig.preset("cpu", **bad)
@@ -131,9 +161,17 @@ class _Scripted(nn.Module):
 
 def _runner(execution: str, chunk: int = 4) -> PolicyRunner:
     cfg = PolicyConfig.preset("cpu", **TINY, chunk=chunk, temporal_k=0.01)
-    return PolicyRunner(_Scripted(chunk), cfg, Normalizer({}, {}), task_indices=[3, 5], task_names=["a", "b"],
-                        instructions=["do a", "do b"], suite="libero_object",
-                        obs_shapes={k: (DIMS[k],) for k in cfg.obs_keys}, execution=execution)
+    return PolicyRunner(
+        _Scripted(chunk),
+        cfg,
+        Normalizer({}, {}),
+        task_indices=[3, 5],
+        task_names=["a", "b"],
+        instructions=["do a", "do b"],
+        suite="libero_object",
+        obs_shapes={k: (DIMS[k],) for k in cfg.obs_keys},
+        execution=execution,
+    )
 
 
 def _step_obs():
@@ -223,7 +261,9 @@ def test_ema_warmup_reaches_tau_and_forgets_the_initial_weights():
     for _ in range(1999):
         ema.update(model)
     # after 2000 updates the initial weights' share is below 1e-3 (0.999**2000 = 13.5% without warm-up)
-    share = [((p - e) / (p - i)).abs().max().item() for i, e, p in zip(init, ema.model.parameters(), model.parameters())]
+    share = [
+        ((p - e) / (p - i)).abs().max().item() for i, e, p in zip(init, ema.model.parameters(), model.parameters())
+    ]
     assert max(share) < 1e-3
     assert ema.decay() < 0.999
     ema.updates = 9000
@@ -281,9 +321,13 @@ def test_minilm_embeddings():
 
     if not language.minilm_available():
         pytest.skip("sentence encoder not installed")
-    e = language.embed_instructions(["pick up the milk and place it in the basket",
-                                     "pick up the butter and place it in the basket",
-                                     "pick up the milk and place it in the basket"])
+    e = language.embed_instructions(
+        [
+            "pick up the milk and place it in the basket",
+            "pick up the butter and place it in the basket",
+            "pick up the milk and place it in the basket",
+        ]
+    )
     assert e.shape == (3, 384) and e.dtype == np.float32
     np.testing.assert_allclose(np.linalg.norm(e, axis=1), 1, atol=1e-4)
     assert np.array_equal(e[0], e[2]) and not np.allclose(e[0], e[1])

@@ -1,4 +1,5 @@
 """The pool grows by the selected episodes, never takes one twice, and keeps their provenance."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,9 +13,17 @@ from seil_core.store import Episode, EpisodeMeta, StoreError, TrajectoryStore, w
 def _store(path, n: int, *, source: str, round: int, success: bool = True, key: str = "action") -> TrajectoryStore:
     store = TrajectoryStore.create(path)
     for i in range(n):
-        meta = EpisodeMeta(task_index=i % 2, task_name=f"task-{i % 2}", instruction="", source=source, round=round,
-                           init_state_index=i, eaug_offsets={"bowl": [0.01 * i, -0.02]}, seed=100 + i,
-                           success=success)
+        meta = EpisodeMeta(
+            task_index=i % 2,
+            task_name=f"task-{i % 2}",
+            instruction="",
+            source=source,
+            round=round,
+            init_state_index=i,
+            eaug_offsets={"bowl": [0.01 * i, -0.02]},
+            seed=100 + i,
+            success=success,
+        )
         data = {key: np.full((3 + i, 7), i + 10 * round, np.float32)}
         store.append(Episode(data=data, meta=meta, first_frame=np.full((8, 8, 3), i, np.uint8)))
     if source != "expert":
@@ -40,10 +49,16 @@ def test_merge_grows_and_keeps_provenance(stores, tmp_path):
     for m, i in zip(metas[3:], [4, 0, 2]):
         want = recorded.meta(i)
         assert m.provenance == {"store": recorded.path, "fingerprint": recorded.fingerprint, "episode": i}
-        assert (m.round, m.confidence, m.init_state_index, m.eaug_offsets, m.seed) == \
-            (1, want.confidence, i, want.eaug_offsets, want.seed)
-        np.testing.assert_array_equal(pool1.episode(3 + [4, 0, 2].index(i)).data["action"],
-                                      recorded.episode(i).data["action"])
+        assert (m.round, m.confidence, m.init_state_index, m.eaug_offsets, m.seed) == (
+            1,
+            want.confidence,
+            i,
+            want.eaug_offsets,
+            want.seed,
+        )
+        np.testing.assert_array_equal(
+            pool1.episode(3 + [4, 0, 2].index(i)).data["action"], recorded.episode(i).data["action"]
+        )
     assert all(m.provenance["fingerprint"] == experts.fingerprint for m in metas[:3])
 
 
@@ -90,13 +105,36 @@ def test_cli(stores, tmp_path):
 
     experts, recorded = stores
     runner = CliRunner()
-    r = runner.invoke(app, ["pool", "merge", "--pool", experts.path, "--add", recorded.path,
-                            "--out", str(tmp_path / "pool.zarr")])
+    r = runner.invoke(
+        app, ["pool", "merge", "--pool", experts.path, "--add", recorded.path, "--out", str(tmp_path / "pool.zarr")]
+    )
     assert r.exit_code == 0, r.output
     assert "3 + 6 new (0 already in the pool) = 9 episodes" in r.output
-    r = runner.invoke(app, ["pool", "merge", "--pool", str(tmp_path / "pool.zarr"), "--add", recorded.path,
-                            "--out", str(tmp_path / "pool2.zarr")])
+    r = runner.invoke(
+        app,
+        [
+            "pool",
+            "merge",
+            "--pool",
+            str(tmp_path / "pool.zarr"),
+            "--add",
+            recorded.path,
+            "--out",
+            str(tmp_path / "pool2.zarr"),
+        ],
+    )
     assert "9 + 0 new (6 already in the pool) = 9 episodes" in r.output
-    r = runner.invoke(app, ["pool", "merge", "--pool", experts.path, "--add", str(tmp_path / "nope.zarr"),
-                            "--out", str(tmp_path / "pool3.zarr")])
+    r = runner.invoke(
+        app,
+        [
+            "pool",
+            "merge",
+            "--pool",
+            experts.path,
+            "--add",
+            str(tmp_path / "nope.zarr"),
+            "--out",
+            str(tmp_path / "pool3.zarr"),
+        ],
+    )
     assert r.exit_code == 2 and r.output.startswith("error:") and r.output.strip().count("\n") == 0

@@ -1,5 +1,6 @@
 """Progress of long stages (flows/progress.py): the terminal line (rewritten in place on a TTY, a
 few lines elsewhere), and in the Prefect UI the stage's progress artifact and the run's logs."""
+
 from __future__ import annotations
 
 import io
@@ -52,8 +53,10 @@ def test_tty_side_by_side_stages_share_the_live_line_and_say_goes_above_it():
     clock.t += 1
     base.episode(1, 2, True)
     ema.episode(1, 2, False)
-    assert "evaluate-base r0: 1/2 episodes, 1 successes (100%) | evaluate-ema r0: 1/2 episodes, 0 successes (0%)" \
+    assert (
+        "evaluate-base r0: 1/2 episodes, 1 successes (100%) | evaluate-ema r0: 1/2 episodes, 0 successes (0%)"
         in out.getvalue()
+    )
     say("record-base r0: started", stream=out)
     after = out.getvalue().rsplit("record-base r0: started\n", 1)[1]
     assert after.startswith("evaluate-base r0: 1/2"), repr(after)  # the live line drawn again below it
@@ -87,28 +90,30 @@ def test_not_a_tty_a_line_per_10_percent_at_most_every_10_s_and_the_last():
         p.step(step, 2000, 0.5 / step)
     lines = out.getvalue().splitlines()
     assert [ln.split(" ", 1)[1] for ln in lines] == [
-        f"train-policy r0: {s}/2000 steps, loss {0.5 / s:.4f}" for s in (100, 200, 300, 400)], lines
+        f"train-policy r0: {s}/2000 steps, loss {0.5 / s:.4f}" for s in (100, 200, 300, 400)
+    ], lines
 
 
 def test_a_loop_past_its_total_comes_back_and_a_stage_closes_what_is_left():
     out, clock = io.StringIO(), _Clock()
     p = _progress("expert-demos", 2, out, clock, unit="expert episodes")
     p.episode(1, 2, True)
-    p.episode(2, 2, False)   # the first wave's end: its last line
-    p.episode(3, 3, True)    # a second wave for the failed task
+    p.episode(2, 2, False)  # the first wave's end: its last line
+    p.episode(3, 3, True)  # a second wave for the failed task
     lines = out.getvalue().splitlines()
     assert [ln.split(" ", 1)[1] for ln in lines] == [
         "expert-demos: 2/2 expert episodes, 1 successes (50%) in 0 s",
-        "expert-demos: 3/3 expert episodes, 2 successes (67%) in 0 s"]
+        "expert-demos: 3/3 expert episodes, 2 successes (67%) in 0 s",
+    ]
     p.episode(4, 4, True)
     p.close()
-    p.episode(5, 5, True)    # after close: nothing
+    p.episode(5, 5, True)  # after close: nothing
     assert len(out.getvalue().splitlines()) == 3
 
     out = _Tty()
     stage = StageProgress("evaluate-base r0", stream=out)
     hook = stage.callback("episodes", "official")
-    hook(1, 4, True)                  # the stage fails here: closing it ends its line
+    hook(1, 4, True)  # the stage fails here: closing it ends its line
     stage.close()
     assert out.getvalue().endswith("evaluate-base r0 (official): 1/4 episodes, 1 successes (100%) in 0 s\n")
     train = stage.callback("steps")
@@ -120,8 +125,8 @@ def test_a_loop_past_its_total_comes_back_and_a_stage_closes_what_is_left():
 def test_outside_a_run_nothing_prefect_and_errors_never_reach_the_loop():
     p = Progress("x", 3, stream=io.StringIO())
     assert p._logger is None and p._artifact is None
-    p.episode(1, 3, object())      # an outcome without .success counts as a failure
-    p.update("not a number", 3)    # a bad value: ignored, the loop goes on
+    p.episode(1, 3, object())  # an outcome without .success counts as a failure
+    p.update("not a number", 3)  # a bad value: ignored, the loop goes on
     assert p.successes == 0
 
 
@@ -161,7 +166,8 @@ APILogWorker.drain_all(timeout=60)
 with get_client(sync_client=True) as client:
     [run] = client.read_flow_runs(flow_run_filter=FlowRunFilter(name=FlowRunFilterName(any_=["evolve-tiny"])))
     logs = client.read_logs(log_filter=LogFilter(flow_run_id=LogFilterFlowRunId(any_=[run.id])))
-    artifacts = client.read_artifacts(artifact_filter=ArtifactFilter(flow_run_id=ArtifactFilterFlowRunId(any_=[run.id])))
+    by_run = ArtifactFilter(flow_run_id=ArtifactFilterFlowRunId(any_=[run.id]))
+    artifacts = client.read_artifacts(artifact_filter=by_run)
 print("RESULT " + json.dumps({
     "info": info, "logs": [[log.level, log.task_run_id is not None, log.message] for log in logs],
     "artifacts": [[a.type, a.data, a.description, a.task_run_id is not None] for a in artifacts]}))
@@ -171,17 +177,23 @@ print("RESULT " + json.dumps({
 def test_logs_and_progress_artifact_reach_the_prefect_api(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_LOGGING")}
     env["PREFECT_HOME"] = str(tmp_path / "prefect")
-    p = subprocess.run([sys.executable, "-c", _FLOW, str(tmp_path / "art"), str(tmp_path / "tiny.json")],
-                       cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, "-c", _FLOW, str(tmp_path / "art"), str(tmp_path / "tiny.json")],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     result = json.loads(p.stdout.split("RESULT ", 1)[1])
     assert result["info"] == {"episodes": 5}
     messages = {m: (level, in_task) for level, in_task, m in result["logs"]}
-    assert messages["round 0: starting"] == (20, False)                   # the flow's say()
-    assert messages["tiny r0: started"] == (20, True)                     # the stage task's
+    assert messages["round 0: starting"] == (20, False)  # the flow's say()
+    assert messages["tiny r0: started"] == (20, True)  # the stage task's
     assert any(m.startswith("tiny r0: done in") for m in messages)
     assert "tiny r0: 5/5 episodes, 4 successes (80%) in 0 s" in messages  # its progress
-    assert "Finished in state Completed()" in messages                    # Prefect's own INFO records
+    assert "Finished in state Completed()" in messages  # Prefect's own INFO records
     assert result["artifacts"] == [["progress", 100, "tiny r0: 5/5 episodes, 4 successes (80%)", True]]
     # The console shows each line once (Prefect's console handler stays at WARNING).
     console = p.stdout.split("RESULT ", 1)[0] + p.stderr

@@ -1,5 +1,6 @@
 """`seil report`: Table I, ablation, per-round and stage tables, CSVs and plots of a run or a sweep,
 computed from synthetic summary.json files with known numbers."""
+
 from __future__ import annotations
 
 import csv
@@ -24,22 +25,52 @@ def summary(name: str, shots: int, seed: int, rounds: list[tuple], share: float,
     for k, (base, ema, pbase, pema) in enumerate(rounds):
         last = k == len(rounds) - 1
         names = ROUND_STAGES[:3] if last else ROUND_STAGES
-        stages = {s: {"cached": False, "seconds": 10.0 * (i + 1) + k + seed, "started": 1000.0 + 100 * i,
-                      "info": {}, "path": f"round-{k:03d}/{s}"} for i, s in enumerate(names)}
+        stages = {
+            s: {
+                "cached": False,
+                "seconds": 10.0 * (i + 1) + k + seed,
+                "started": 1000.0 + 100 * i,
+                "info": {},
+                "path": f"round-{k:03d}/{s}",
+            }
+            for i, s in enumerate(names)
+        }
         if k == 0 and r0:
             stages["train-policy"].update(r0)
         perturbed = None if pbase is None else {"base": pbase, "ema": pema}
-        out.append({"round": k, "success_rate": {"base": base, "ema": ema}, "success_rate_perturbed": perturbed,
-                    "per_task": {"base": {"task-a": base}, "ema": {"task-a": ema}},
-                    "per_task_perturbed": None if perturbed is None else {"base": {"task-a": pbase},
-                                                                          "ema": {"task-a": pema}},
-                    "stopped": last, "stages": stages})
-    return {"name": name, "run_dir": f"artifacts/runs/{name}",
-            "config": {"suite": "libero_object", "tasks": None, "shots": shots, "rounds": len(rounds) - 1,
-                       "maug": True, "eaug": 0.03, "use_selector": True, "scheme": "ascending", "seed": seed},
-            "wall_seconds": 600.0 + 100 * seed, "started": 1000.0, "prefect_share": share,
-            "run_stages": {"expert-demos": {"cached": False, "seconds": 5.0, "started": 990.0, "info": {}}},
-            "rounds": out}
+        out.append(
+            {
+                "round": k,
+                "success_rate": {"base": base, "ema": ema},
+                "success_rate_perturbed": perturbed,
+                "per_task": {"base": {"task-a": base}, "ema": {"task-a": ema}},
+                "per_task_perturbed": None
+                if perturbed is None
+                else {"base": {"task-a": pbase}, "ema": {"task-a": pema}},
+                "stopped": last,
+                "stages": stages,
+            }
+        )
+    return {
+        "name": name,
+        "run_dir": f"artifacts/runs/{name}",
+        "config": {
+            "suite": "libero_object",
+            "tasks": None,
+            "shots": shots,
+            "rounds": len(rounds) - 1,
+            "maug": True,
+            "eaug": 0.03,
+            "use_selector": True,
+            "scheme": "ascending",
+            "seed": seed,
+        },
+        "wall_seconds": 600.0 + 100 * seed,
+        "started": 1000.0,
+        "prefect_share": share,
+        "run_stages": {"expert-demos": {"cached": False, "seconds": 5.0, "started": 990.0, "info": {}}},
+        "rounds": out,
+    }
 
 
 # (row, shots, seed) -> rounds, Prefect share, round 0's train-policy extras; None: the run failed.
@@ -64,8 +95,17 @@ def sweep_dir(tmp_path: Path) -> Path:
     for (row, shots, seed), spec in RUNS.items():
         name = run_name(row, shots, seed)
         run_dir = tmp_path / "runs" / name
-        entries.append({"run": name, "run_dir": str(run_dir), "suite": "libero_object", "shots": shots,
-                        "row": row, "seed": seed, "status": "finished" if spec else "failed: RuntimeError: boom"})
+        entries.append(
+            {
+                "run": name,
+                "run_dir": str(run_dir),
+                "suite": "libero_object",
+                "shots": shots,
+                "row": row,
+                "seed": seed,
+                "status": "finished" if spec else "failed: RuntimeError: boom",
+            }
+        )
         if spec:
             run_dir.mkdir(parents=True)
             rounds, share, r0 = spec
@@ -115,7 +155,12 @@ def test_sweep_report_tables(sweep_dir: Path, tmp_path: Path):
     assert "6 runs listed, 5 finished, 1 missing" in md
 
     official = section(md, "### Official initial states, base model")
-    assert table_row(official, "libero_object", "baseline") == ["libero_object", "baseline", "50.0 ± 14.1 (2)", "50.0 (1)"]
+    assert table_row(official, "libero_object", "baseline") == [
+        "libero_object",
+        "baseline",
+        "50.0 ± 14.1 (2)",
+        "50.0 (1)",
+    ]
     assert table_row(official, "libero_object", "SEIL") == ["libero_object", "SEIL", "85.0 ± 7.1 (2)", "75.0 (1)"]
     assert "| suite | method | 1 shot | 2 shot |" in official
     perturbed = section(md, "### Official initial states + small E_aug offsets (perturbed), base model")
@@ -159,34 +204,79 @@ def test_sweep_report_csvs_and_plots(sweep_dir: Path):
     report(sweep_dir)  # default --out: the sweep folder itself
     t1 = rows_of(sweep_dir / "table1.csv")
     cell = [r for r in t1 if (r["method"], r["shots"], r["view"], r["model"]) == ("SEIL", "1", "official", "base")]
-    assert cell == [{"suite": "libero_object", "method": "SEIL", "shots": "1", "view": "official", "model": "base",
-                     "mean": "85.00", "std": "7.07", "n": "2", "values": "80.00 90.00"}]
+    assert cell == [
+        {
+            "suite": "libero_object",
+            "method": "SEIL",
+            "shots": "1",
+            "view": "official",
+            "model": "base",
+            "mean": "85.00",
+            "std": "7.07",
+            "n": "2",
+            "values": "80.00 90.00",
+        }
+    ]
     assert {(r["view"], r["model"]) for r in t1} == {(v, m) for v in ("official", "perturbed") for m in ("base", "ema")}
-    lonely = [r for r in t1 if (r["method"], r["shots"], r["view"], r["model"]) == ("baseline", "2", "official", "base")]
+    lonely = [
+        r for r in t1 if (r["method"], r["shots"], r["view"], r["model"]) == ("baseline", "2", "official", "base")
+    ]
     assert [(r["mean"], r["std"], r["n"]) for r in lonely] == [("50.00", "", "1")]
 
     ab = rows_of(sweep_dir / "ablation.csv")
-    base_rows = [(r["row"], r["round"], r["mean"], r["n"]) for r in ab
-                 if (r["shots"], r["view"], r["model"]) == ("1", "official", "base")]
-    assert base_rows == [("seil", "0", "50.00", "2"), ("seil", "1", "85.00", "2"), ("seil", "last", "85.00", "2"),
-                         ("baseline", "0", "50.00", "2"), ("baseline", "last", "50.00", "2")]
+    base_rows = [
+        (r["row"], r["round"], r["mean"], r["n"])
+        for r in ab
+        if (r["shots"], r["view"], r["model"]) == ("1", "official", "base")
+    ]
+    assert base_rows == [
+        ("seil", "0", "50.00", "2"),
+        ("seil", "1", "85.00", "2"),
+        ("seil", "last", "85.00", "2"),
+        ("baseline", "0", "50.00", "2"),
+        ("baseline", "last", "50.00", "2"),
+    ]
 
     rounds = rows_of(sweep_dir / "rounds.csv")
     assert len(rounds) == 8 + 8 + 2 + 2 + 4  # runs x rounds x measured views x models
-    assert {"run": "abl-seil-1shot-seed1", "suite": "libero_object", "shots": "1", "row": "seil", "seed": "1",
-            "round": "1", "view": "perturbed", "model": "ema", "sr": "80.00"} in rounds
+    assert {
+        "run": "abl-seil-1shot-seed1",
+        "suite": "libero_object",
+        "shots": "1",
+        "row": "seil",
+        "seed": "1",
+        "round": "1",
+        "view": "perturbed",
+        "model": "ema",
+        "sr": "80.00",
+    } in rounds
     assert not [r for r in rounds if r["run"] == "abl-seil-2shot-seed1"]
 
     stages = rows_of(sweep_dir / "stages.csv")
     assert len(stages) == 11 + 11 + 4 + 4 + 11  # expert-demos + 7 stages of round 0 + 3 of the last round
-    assert {"run": "abl-baseline-1shot-seed0", "round": "0", "stage": "train-policy", "seconds": "10.00",
-            "cached": "True", "reused": "abl-seil-1shot-seed0"} in stages
-    assert {"run": "abl-seil-1shot-seed1", "round": "1", "stage": "evaluate-base", "seconds": "22.00",
-            "cached": "False", "reused": ""} in stages
+    assert {
+        "run": "abl-baseline-1shot-seed0",
+        "round": "0",
+        "stage": "train-policy",
+        "seconds": "10.00",
+        "cached": "True",
+        "reused": "abl-seil-1shot-seed0",
+    } in stages
+    assert {
+        "run": "abl-seil-1shot-seed1",
+        "round": "1",
+        "stage": "evaluate-base",
+        "seconds": "22.00",
+        "cached": "False",
+        "reused": "",
+    } in stages
 
     plots = sorted(p.name for p in sweep_dir.glob("*.png"))
-    assert plots == ["sr-libero_object-1shot-baseline.png", "sr-libero_object-1shot-seil.png",
-                     "sr-libero_object-2shot-seil.png"]
+    assert plots == [
+        "sr-libero_object-1shot-baseline.png",
+        "sr-libero_object-1shot-seil.png",
+        "sr-libero_object-2shot-seil.png",
+    ]
     for name in plots:
         data = (sweep_dir / name).read_bytes()
         assert data.startswith(PNG) and len(data) > 5000
@@ -235,14 +325,24 @@ def test_cli_bad_folder(tmp_path: Path, make: str):
     if make == "bad-json":
         (folder / "sweep.json").write_text("{not json")
     if make == "stray-row":
-        entry = {"run": "r", "run_dir": str(tmp_path / "r"), "suite": "libero_object", "shots": 1, "row": "other",
-                 "seed": 0}
+        entry = {
+            "run": "r",
+            "run_dir": str(tmp_path / "r"),
+            "suite": "libero_object",
+            "shots": 1,
+            "row": "other",
+            "seed": 0,
+        }
         (folder / "sweep.json").write_text(json.dumps({"name": "x", "rows": ["seil"], "runs": [entry]}))
     result = CliRunner().invoke(app, ["report", str(folder)])
     assert result.exit_code == 2
     assert result.stderr.startswith(f"error: {folder}")
-    expected = {"absent": "no such folder", "empty": "no sweep.json or summary.json in it",
-                "bad-json": "not readable as JSON", "stray-row": "runs of rows ['other'] that are not in its rows"}[make]
+    expected = {
+        "absent": "no such folder",
+        "empty": "no sweep.json or summary.json in it",
+        "bad-json": "not readable as JSON",
+        "stray-row": "runs of rows ['other'] that are not in its rows",
+    }[make]
     assert expected in result.stderr
     if make in ("absent", "empty"):
         assert "expected a sweep folder (ROOT/sweeps/NAME with sweep.json) or a finished run folder" in result.stderr
@@ -256,11 +356,33 @@ def test_orderings_of_table1_and_ablation_rows(sweep_dir: Path, tmp_path: Path):
     assert "2 checked: 2 agree, 0 tie, 0 disagree." in found
     # 1 shot: seil 0.4 -> 0.8, 0.6 -> 0.9; 2 shots: seed 0 only (seed 1 failed)
     assert table_row(found, "SEIL > baseline (row `seil`)", "libero_object") == [
-        "SEIL > baseline (row `seil`)", "libero_object", "1", "85.0 ± 7.1 (2)", "50.0 ± 14.1 (2)", "2 / 0 / 0", "agrees"]
-    assert table_row(found, "SEIL > baseline", "libero_object")[2:] == ["2", "75.0 (1)", "50.0 (1)", "1 / 0 / 0", "agrees"]
+        "SEIL > baseline (row `seil`)",
+        "libero_object",
+        "1",
+        "85.0 ± 7.1 (2)",
+        "50.0 ± 14.1 (2)",
+        "2 / 0 / 0",
+        "agrees",
+    ]
+    assert table_row(found, "SEIL > baseline", "libero_object")[2:] == [
+        "2",
+        "75.0 (1)",
+        "50.0 (1)",
+        "1 / 0 / 0",
+        "agrees",
+    ]
     assert rows_of(tmp_path / "out" / "orderings.csv")[0] == {
-        "claim": "SEIL > baseline (row `seil`)", "suite": "libero_object", "shots": "1", "seeds": "0 1",
-        "better_mean": "85.00", "worse_mean": "50.00", "higher": "2", "equal": "0", "lower": "0", "verdict": "agrees"}
+        "claim": "SEIL > baseline (row `seil`)",
+        "suite": "libero_object",
+        "shots": "1",
+        "seeds": "0 1",
+        "better_mean": "85.00",
+        "worse_mean": "50.00",
+        "higher": "2",
+        "equal": "0",
+        "lower": "0",
+        "verdict": "agrees",
+    }
 
     # The schemes (round 0: 0.4 everywhere): ascending 0.5 / 0.7, descending 0.7 / 0.6, uniform
     # seed 1 only, 0.4: Table I's row (the first, uniform) ties, ascending loses to descending on
@@ -273,16 +395,31 @@ def test_orderings_of_table1_and_ablation_rows(sweep_dir: Path, tmp_path: Path):
             run_dir.mkdir(parents=True)
             rounds = [(0.4, 0.4, None, None), (sr, sr, None, None)]
             (run_dir / "summary.json").write_text(json.dumps(summary(name, 1, seed, rounds, 0.1)))
-            entries.append({"run": name, "run_dir": str(run_dir), "suite": "libero_object", "shots": 1,
-                            "row": row, "seed": seed, "status": "finished"})
+            entries.append(
+                {
+                    "run": name,
+                    "run_dir": str(run_dir),
+                    "suite": "libero_object",
+                    "shots": 1,
+                    "row": row,
+                    "seed": seed,
+                    "status": "finished",
+                }
+            )
     folder = tmp_path / "schemes" / "sweeps" / "schemes"
     folder.mkdir(parents=True)
-    (folder / "sweep.json").write_text(json.dumps({"name": "schemes", "rows": ["uniform", "descending", "ascending"],
-                                                   "runs": entries}))
+    (folder / "sweep.json").write_text(
+        json.dumps({"name": "schemes", "rows": ["uniform", "descending", "ascending"], "runs": entries})
+    )
     found = section(report(folder), "## Against the paper's orderings")
     assert "4 checked: 2 agree, 1 tie, 1 disagree." in found
     assert table_row(found, "SEIL > baseline (row `uniform`)")[3:] == ["40.0 (1)", "40.0 (1)", "0 / 1 / 0", "tie"]
-    assert table_row(found, "ascending > descending")[3:] == ["60.0 ± 14.1 (2)", "65.0 ± 7.1 (2)", "1 / 0 / 1", "disagrees"]
+    assert table_row(found, "ascending > descending")[3:] == [
+        "60.0 ± 14.1 (2)",
+        "65.0 ± 7.1 (2)",
+        "1 / 0 / 1",
+        "disagrees",
+    ]
     assert table_row(found, "descending > uniform")[3:] == ["60.0 (1)", "40.0 (1)", "1 / 0 / 0", "agrees"]
     assert table_row(found, "ascending > uniform")[3:] == ["70.0 (1)", "40.0 (1)", "1 / 0 / 0", "agrees"]
     assert "+ selector" not in found  # no such rows
@@ -299,12 +436,32 @@ def test_control_row_is_paired_with_seil_by_seed(tmp_path: Path):
             run_dir.mkdir(parents=True)
             rounds = [(0.4, 0.4, None, None), (sr, sr, None, None)]
             (run_dir / "summary.json").write_text(json.dumps(summary(name, 2, seed, rounds, 0.1)))
-            entries.append({"run": name, "run_dir": str(run_dir), "suite": "libero_object", "shots": 2,
-                            "row": row, "seed": seed, "status": "finished"})
+            entries.append(
+                {
+                    "run": name,
+                    "run_dir": str(run_dir),
+                    "suite": "libero_object",
+                    "shots": 2,
+                    "row": row,
+                    "seed": seed,
+                    "status": "finished",
+                }
+            )
     folder = tmp_path / "sweeps" / "control"
     folder.mkdir(parents=True)
     (folder / "sweep.json").write_text(json.dumps({"name": "control", "rows": ["seil", "control"], "runs": entries}))
     found = section(report(folder), "## Against the paper's orderings")
     assert table_row(found, "SEIL > control (pool not grown)")[1:] == [
-        "libero_object", "2", "65.0 ± 21.2 (2)", "55.0 ± 7.1 (2)", "1 / 1 / 0", "agrees"]
-    assert table_row(found, "SEIL > baseline (row `seil`)")[3:] == ["65.0 ± 21.2 (2)", "40.0 ± 0.0 (2)", "2 / 0 / 0", "agrees"]
+        "libero_object",
+        "2",
+        "65.0 ± 21.2 (2)",
+        "55.0 ± 7.1 (2)",
+        "1 / 1 / 0",
+        "agrees",
+    ]
+    assert table_row(found, "SEIL > baseline (row `seil`)")[3:] == [
+        "65.0 ± 21.2 (2)",
+        "40.0 ± 0.0 (2)",
+        "2 / 0 / 0",
+        "agrees",
+    ]

@@ -1,6 +1,7 @@
 """The committed results are what `seil report` makes of the committed records: every report.md
 and CSV under results/ is re-made byte for byte, and every table line of the README's results
 section is a line of a committed report."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -20,7 +21,8 @@ def test_committed_report_is_remade_from_the_records(folder: Path, tmp_path: Pat
     assert made and made == sorted(p.name for p in folder.glob("*") if p.suffix in (".md", ".csv")), made
     for name in made:
         assert (tmp_path / name).read_text() == (folder / name).read_text(), (
-            f"{folder / name} is not what `seil report {folder.relative_to(REPO)}` makes of the committed records")
+            f"{folder / name} is not what `seil report {folder.relative_to(REPO)}` makes of the committed records"
+        )
 
 
 def _table_rows(text: str) -> list[str]:
@@ -33,8 +35,8 @@ def _reported() -> set[str]:
 
 def test_readme_results_tables_come_from_committed_reports():
     readme = (REPO / "README.md").read_text()
-    section = readme[readme.index("## Results at CPU scale"):]
-    section = section[:section.index("\n## ", 1)]
+    section = readme[readme.index("## Results at CPU scale") :]
+    section = section[: section.index("\n## ", 1)]
     rows = _table_rows(section)
     assert len(rows) >= 4, "no result table in the README's results section"
     stray = [line for line in rows if line not in _reported()]
@@ -44,7 +46,9 @@ def test_readme_results_tables_come_from_committed_reports():
 def test_results_readme_tables_come_from_committed_reports():
     """results/README.md: every table line that reports a success rate is a line of a committed
     report (its other tables, such as the scale against the paper, quote no result)."""
-    rows = [line for line in _table_rows((REPO / "results" / "README.md").read_text()) if "(3)" in line or "(1)" in line]
+    rows = [
+        line for line in _table_rows((REPO / "results" / "README.md").read_text()) if "(3)" in line or "(1)" in line
+    ]
     assert len(rows) > 10, "no result tables in results/README.md"
     stray = [line for line in rows if line not in _reported()]
     assert not stray, f"results/README.md table lines found in no committed report.md: {stray}"

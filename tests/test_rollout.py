@@ -1,5 +1,6 @@
 """Recorded rollouts against the real simulator: the scripted expert as the actor (success rates
 are the simulator's), an all-zero actor that fails, E_aug, base and EMA at once, bad input."""
+
 from __future__ import annotations
 
 import json
@@ -50,8 +51,15 @@ def raising_at_start(env):
 @pytest.fixture(scope="module")
 def expert_store(pool, tmp_path_factory):
     """Two scripted-expert rollouts of task 0 (also a pool to train a tiny policy on)."""
-    return record_rollouts("expert", SUITE, tasks=[0], episodes=2, out=tmp_path_factory.mktemp("ro") / "r.zarr",
-                           first_frame_size=64, pool=pool)
+    return record_rollouts(
+        "expert",
+        SUITE,
+        tasks=[0],
+        episodes=2,
+        out=tmp_path_factory.mktemp("ro") / "r.zarr",
+        first_frame_size=64,
+        pool=pool,
+    )
 
 
 def test_expert_rollouts_recorded_as_successes_and_replay(expert_store):
@@ -72,7 +80,7 @@ def test_expert_rollouts_recorded_as_successes_and_replay(expert_store):
     try:
         obs = env.reset(init_state=0)
         np.testing.assert_allclose(obs["joint_states"], ep.data["joint_states"][0])
-        for t, a in enumerate(ep.data["action"], 1):
+        for t, a in enumerate(ep.data["action"], 1):  # noqa: B007 (t: the steps taken, checked below)
             _, done, info = env.step(a.astype(np.float64))
         assert done and info["success"] and t == ep.meta.length
     finally:
@@ -80,8 +88,17 @@ def test_expert_rollouts_recorded_as_successes_and_replay(expert_store):
 
 
 def test_failing_actor_recorded_with_reason_horizon(pool, tmp_path):
-    store = record_rollouts(ZeroActor, SUITE, tasks=[0], episodes=2, horizon=4, round=3,
-                            out=tmp_path / "z.zarr", first_frame_size=32, pool=pool)
+    store = record_rollouts(
+        ZeroActor,
+        SUITE,
+        tasks=[0],
+        episodes=2,
+        horizon=4,
+        round=3,
+        out=tmp_path / "z.zarr",
+        first_frame_size=32,
+        pool=pool,
+    )
     assert len(store) == 2
     for m in store.metas():
         assert not m.success and m.failure_reason == "horizon" and m.length == 4
@@ -91,29 +108,36 @@ def test_failing_actor_recorded_with_reason_horizon(pool, tmp_path):
 
 def test_rollouts_to_an_fsspec_url(pool):
     url = "memory://rollout-test/r.zarr"
-    store = record_rollouts(ZeroActor, SUITE, tasks=[0], episodes=1, horizon=2, out=url, first_frame_size=32,
-                            pool=pool)
+    store = record_rollouts(ZeroActor, SUITE, tasks=[0], episodes=1, horizon=2, out=url, first_frame_size=32, pool=pool)
     assert store.path == url and len(store) == 1 and store.verify()
     with pytest.raises(FileExistsError, match="already exists"):
         record_rollouts(ZeroActor, SUITE, tasks=[0], episodes=1, horizon=2, out=url, pool=pool)
 
 
 def test_policy_errors_end_the_episode_or_are_lost(pool, tmp_path):
-    store = record_rollouts(RaisingActor, SUITE, tasks=[0], episodes=1, horizon=5, out=tmp_path / "a.zarr",
-                            first_frame_size=32, pool=pool)
+    store = record_rollouts(
+        RaisingActor, SUITE, tasks=[0], episodes=1, horizon=5, out=tmp_path / "a.zarr", first_frame_size=32, pool=pool
+    )
     m = store.meta(0)
     assert m.length == 2 and not m.success and m.failure_reason == "policy error: RuntimeError: policy bug"
     with pytest.raises(RuntimeError, match="every rollout episode was lost.*policy bug"):
-        record_rollouts(raising_at_start, SUITE, tasks=[0], episodes=1, horizon=5, out=tmp_path / "b.zarr",
-                        first_frame_size=32, pool=pool)
+        record_rollouts(
+            raising_at_start,
+            SUITE,
+            tasks=[0],
+            episodes=1,
+            horizon=5,
+            out=tmp_path / "b.zarr",
+            first_frame_size=32,
+            pool=pool,
+        )
     assert not (tmp_path / "b.zarr").exists()
     assert not list(tmp_path.glob(".b.zarr*"))  # the temporary store beside it is gone too
 
 
 def test_eaug_offsets_recorded_bounded_and_deterministic(pool, tmp_path):
     def run(name, **kw):
-        args = dict(tasks=[0], episodes=2, horizon=2, eaug=EAug(magnitude=0.02), first_frame_size=32,
-                    pool=pool, seed=7)
+        args = dict(tasks=[0], episodes=2, horizon=2, eaug=EAug(magnitude=0.02), first_frame_size=32, pool=pool, seed=7)
         return record_rollouts(ZeroActor, SUITE, out=tmp_path / name, **{**args, **kw})
 
     a, b, c = run("a.zarr"), run("b.zarr"), run("c.zarr", seed=8)
@@ -133,8 +157,15 @@ def test_base_and_ema_roll_out_at_once_into_their_stores(pool, tmp_path):
     seen = []
     stores = record_rollouts_many(
         [RolloutRequest(ZeroActor, tmp_path / "base.zarr"), RolloutRequest(ZeroActor, tmp_path / "ema.zarr", ema=True)],
-        SUITE, tasks=[0], episodes=2, horizon=3, eaug=EAug(magnitude=0.01), first_frame_size=32, pool=pool,
-        progress=lambda done, total, o: seen.append(o.source))
+        SUITE,
+        tasks=[0],
+        episodes=2,
+        horizon=3,
+        eaug=EAug(magnitude=0.01),
+        first_frame_size=32,
+        pool=pool,
+        progress=lambda done, total, o: seen.append(o.source),
+    )
     # one pool ran both models' episodes interleaved, not one model after the other
     assert len(seen) == 4 and seen.index("ema") < len(seen) - 1 - seen[::-1].index("base")
     base, ema = stores
@@ -151,12 +182,29 @@ def test_trained_checkpoint_rolls_out_base_and_ema(pool, expert_store, tmp_path)
     from seil_core.evaluate import evaluate
     from seil_core.train import train
 
-    tiny = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, batch_size=8,
-                lang_encoder="learned", checkpoint_every=10, log_every=5)
+    tiny = dict(
+        n_layer=1,
+        n_head=2,
+        n_embd=32,
+        repr_dim=32,
+        lang_hidden=32,
+        lang_dim=16,
+        batch_size=8,
+        lang_encoder="learned",
+        checkpoint_every=10,
+        log_every=5,
+    )
     ckpt = str(train(expert_store.path, tmp_path / "policy", steps=3, overrides=tiny, progress=False))
     base, ema = record_rollouts_many(
         [RolloutRequest(ckpt, tmp_path / "base.zarr"), RolloutRequest(ckpt, tmp_path / "ema.zarr", ema=True)],
-        SUITE, episodes=1, horizon=4, eaug=EAug(magnitude=0.01), round=1, first_frame_size=64, pool=pool)
+        SUITE,
+        episodes=1,
+        horizon=4,
+        eaug=EAug(magnitude=0.01),
+        round=1,
+        first_frame_size=64,
+        pool=pool,
+    )
     for store, source in ((base, "base"), (ema, "ema")):
         (m,) = store.metas()
         assert (m.source, m.round, m.task_index, m.length) == (source, 1, 0, 4)  # tasks: the policy's own
@@ -177,8 +225,18 @@ def test_rollouts_are_identical_whatever_the_worker_count(pool, expert_store, tm
     depend on scheduling, the worker count or what a worker ran before."""
     from seil_core.train import train
 
-    tiny = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, batch_size=8,
-                lang_encoder="learned", checkpoint_every=10, log_every=5)
+    tiny = dict(
+        n_layer=1,
+        n_head=2,
+        n_embd=32,
+        repr_dim=32,
+        lang_hidden=32,
+        lang_dim=16,
+        batch_size=8,
+        lang_encoder="learned",
+        checkpoint_every=10,
+        log_every=5,
+    )
     ckpt = str(train(expert_store.path, tmp_path / "policy", steps=3, overrides=tiny, progress=False))
     kw = dict(episodes=3, horizon=12, eaug=EAug(magnitude=0.02), seed=7, first_frame_size=64)
     two = record_rollouts(ckpt, SUITE, out=tmp_path / "two.zarr", pool=pool, **kw)
@@ -192,6 +250,7 @@ def test_rollouts_are_identical_whatever_the_worker_count(pool, expert_store, tm
 
 
 # ---------------------------------------------------------------------------- bad input
+
 
 def test_bad_checkpoints_and_arguments_are_refused_before_anything_runs(tmp_path):
     out = tmp_path / "r.zarr"
@@ -263,17 +322,39 @@ def test_policy_checked_against_suite_tasks_and_obs_mode(monkeypatch, tmp_path):
     ckpt = _fake_runner(monkeypatch, tmp_path, obs_mode="depth", task_names=names)
     with pytest.raises(PolicyError, match="observation mode 'depth' is none the env has"):
         actors.resolve_policy(ckpt, SUITE)
-    result = CliRunner().invoke(_app(), ["rollout", "--policy", ckpt, "--suite", "libero_goal",
-                                         "--out", str(tmp_path / "x.zarr")])
+    result = CliRunner().invoke(
+        _app(), ["rollout", "--policy", ckpt, "--suite", "libero_goal", "--out", str(tmp_path / "x.zarr")]
+    )
     assert result.exit_code == 2 and "not on libero_goal" in result.output
     assert len(result.output.strip().splitlines()) == 1
 
 
 def test_cli_rollout_writes_a_store(tmp_path):
     out = tmp_path / "cli.zarr"
-    result = CliRunner().invoke(_app(), ["rollout", "--policy", "expert", "--suite", SUITE, "--tasks", "0",
-                                         "--episodes", "1", "--horizon", "3", "--eaug-magnitude", "0.01",
-                                         "--round", "2", "--workers", "1", "--out", str(out)])
+    result = CliRunner().invoke(
+        _app(),
+        [
+            "rollout",
+            "--policy",
+            "expert",
+            "--suite",
+            SUITE,
+            "--tasks",
+            "0",
+            "--episodes",
+            "1",
+            "--horizon",
+            "3",
+            "--eaug-magnitude",
+            "0.01",
+            "--round",
+            "2",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+        ],
+    )
     assert result.exit_code == 0, result.output
     store = TrajectoryStore.open(out)
     m = store.meta(0)

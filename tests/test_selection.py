@@ -1,4 +1,5 @@
 """Selection schemes over one scored store: which successes each picks, in which order."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,10 +23,23 @@ def _scored(path, scored: bool = True) -> TrajectoryStore:
     conf = []
     for task, rows in TASKS.items():
         for j, (ok, c) in enumerate(rows):
-            meta = EpisodeMeta(task_index=task, task_name=f"task-{task}", instruction="", source="base", round=1,
-                               init_state_index=j, success=ok, extra={"j": j})
-            store.append(Episode(data={"action": np.full((4 + j, 7), c, np.float32)}, meta=meta,
-                                 first_frame=np.zeros((8, 8, 3), np.uint8)))
+            meta = EpisodeMeta(
+                task_index=task,
+                task_name=f"task-{task}",
+                instruction="",
+                source="base",
+                round=1,
+                init_state_index=j,
+                success=ok,
+                extra={"j": j},
+            )
+            store.append(
+                Episode(
+                    data={"action": np.full((4 + j, 7), c, np.float32)},
+                    meta=meta,
+                    first_frame=np.zeros((8, 8, 3), np.uint8),
+                )
+            )
             conf.append(c)
     if scored:
         store.set_confidence(range(len(store)), conf)
@@ -111,8 +125,9 @@ def test_cli(scored, tmp_path):
     from flows.cli import app
 
     runner = CliRunner()
-    r = runner.invoke(app, ["select", "--scored", scored.path, "--k", "2", "--scheme", "mixed",
-                            "--out", str(tmp_path / "s.zarr")])
+    r = runner.invoke(
+        app, ["select", "--scored", scored.path, "--k", "2", "--scheme", "mixed", "--out", str(tmp_path / "s.zarr")]
+    )
     assert r.exit_code == 0, r.output
     assert "task 0 task-0: 2 of 6 successes" in r.output
     assert len(TrajectoryStore.open(tmp_path / "s.zarr")) == 6

@@ -1,4 +1,5 @@
 """The trajectory selector: it learns task identity from scripted demos; scoring; bad input."""
+
 from __future__ import annotations
 
 import json
@@ -8,8 +9,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from seil_core.selector import (ResNet18, SelectorConfig, SelectorError, describe, load_selector, score,
-                                train_selector)
+from seil_core.selector import ResNet18, SelectorConfig, SelectorError, describe, load_selector, score, train_selector
 from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 
 FAST = dict(image_size=32, action_hidden=16, lstm_hidden=32, head_hidden=32, epochs=3, batch_size=4)
@@ -124,15 +124,42 @@ def test_cli(trained, tmp_path):
 
     demos, _ = trained
     runner = CliRunner()
-    r = runner.invoke(app, ["selector", "train", "--demos", demos.path, "--out", str(tmp_path / "cli_sel"),
-                            "--variant", "sequence", "--epochs", "2", "--holdout", "1"])
+    r = runner.invoke(
+        app,
+        [
+            "selector",
+            "train",
+            "--demos",
+            demos.path,
+            "--out",
+            str(tmp_path / "cli_sel"),
+            "--variant",
+            "sequence",
+            "--epochs",
+            "2",
+            "--holdout",
+            "1",
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert "sequence selector over 3 tasks, 6 demos" in r.output and "val accuracy" in r.output
-    r = runner.invoke(app, ["selector", "score", "--selector", str(tmp_path / "cli_sel"), "--rollouts", demos.path,
-                            "--out", str(tmp_path / "scored.zarr")])
+    r = runner.invoke(
+        app,
+        [
+            "selector",
+            "score",
+            "--selector",
+            str(tmp_path / "cli_sel"),
+            "--rollouts",
+            demos.path,
+            "--out",
+            str(tmp_path / "scored.zarr"),
+        ],
+    )
     assert r.exit_code == 0 and "scored 9 episodes" in r.output, r.output
-    r = runner.invoke(app, ["selector", "train", "--demos", demos.path, "--out", str(tmp_path / "z"),
-                            "--variant", "video"])
+    r = runner.invoke(
+        app, ["selector", "train", "--demos", demos.path, "--out", str(tmp_path / "z"), "--variant", "video"]
+    )
     assert r.exit_code == 2 and r.output.startswith("error:") and r.output.strip().count("\n") == 0, r.output
 
 
@@ -157,8 +184,11 @@ def scripted_demos(request, tmp_path_factory) -> TrajectoryStore:
     for f in [*sorted(Path(envs.__file__).parent.glob("*.py")), Path(seil_core.demos.__file__)]:
         h.update(f.read_bytes())
     cache = getattr(request.config, "cache", None)
-    folder = (cache.mkdir(f"seil-selector-demos-{h.hexdigest()[:16]}") if cache is not None
-              else tmp_path_factory.mktemp("demos"))
+    folder = (
+        cache.mkdir(f"seil-selector-demos-{h.hexdigest()[:16]}")
+        if cache is not None
+        else tmp_path_factory.mktemp("demos")
+    )
     path = folder / "demos.zarr"
     if not path.exists():  # generate_demos moves the store into place only once it is complete
         kw = {k: v for k, v in LEARN.items() if k not in ("suite", "shots", "eaug")}

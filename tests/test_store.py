@@ -1,5 +1,6 @@
 """The trajectory store: layout, round trips, subsets and concatenation, fingerprints, torn tails,
 bad input, the ReplayBuffer import and the CLI."""
+
 from __future__ import annotations
 
 import json
@@ -13,8 +14,17 @@ import zarr
 from conftest import assert_same_episode, make_episode
 from typer.testing import CliRunner
 
-from seil_core.store import (FORMAT_VERSION, Episode, EpisodeMeta, StoreError, TrajectoryStore, atomic_output,
-                             concat, import_replay_buffer, open_checked, write_subset)
+from seil_core.store import (
+    FORMAT_VERSION,
+    Episode,
+    StoreError,
+    TrajectoryStore,
+    atomic_output,
+    concat,
+    import_replay_buffer,
+    open_checked,
+    write_subset,
+)
 
 
 def filled(path, n=6, **kw) -> TrajectoryStore:
@@ -28,8 +38,11 @@ def test_round_trip_layout_and_filters(tmp_path):
     s = filled(tmp_path / "a.zarr")
     lengths = [len(make_episode(i)) for i in range(6)]
     assert len(s) == 6 and s.n_steps == sum(lengths)
-    assert s.keys == {"action": ((7,), np.dtype("float32")), "joint_states": ((7,), np.dtype("float32")),
-                      "agentview_rgb": ((16, 16, 3), np.dtype("uint8"))}
+    assert s.keys == {
+        "action": ((7,), np.dtype("float32")),
+        "joint_states": ((7,), np.dtype("float32")),
+        "agentview_rgb": ((16, 16, 3), np.dtype("uint8")),
+    }
     r = TrajectoryStore.open(tmp_path / "a.zarr")
     for i, ep in enumerate(r.iter_episodes()):
         assert_same_episode(ep, make_episode(i))
@@ -40,7 +53,9 @@ def test_round_trip_layout_and_filters(tmp_path):
     assert r.select(task=1) == [1, 4] and r.select(task="task-2") == [2, 5]
     assert r.select(source="ema", success=True) == [2, 5] and r.select(round=1, success=False) == []
     assert [i for i, _ in zip([3, 1], r.iter_episodes([3, 1]))] == [3, 1]
-    np.testing.assert_array_equal(r.read_key("action"), np.concatenate([make_episode(i).data["action"] for i in range(6)]))
+    np.testing.assert_array_equal(
+        r.read_key("action"), np.concatenate([make_episode(i).data["action"] for i in range(6)])
+    )
 
     g = zarr.open_group(str(tmp_path / "a.zarr"), mode="r")
     assert g.attrs["format"] == "seil-trajectories" and g.attrs["format_version"] == FORMAT_VERSION
@@ -110,7 +125,10 @@ def test_subset_and_concat_keep_provenance(tmp_path):
     both = concat([sub, src], tmp_path / "pool.zarr")
     assert len(both) == 7 and both.verify()
     assert both.meta(1).provenance["episode"] == 1 and both.meta(2).provenance == {
-        "store": src.path, "fingerprint": fp, "episode": 0}
+        "store": src.path,
+        "fingerprint": fp,
+        "episode": 0,
+    }
     for j, i in enumerate([4, 1, 0, 1, 2, 3, 4]):
         np.testing.assert_array_equal(both.episode(j).data["agentview_rgb"], make_episode(i).data["agentview_rgb"])
     assert not list(tmp_path.glob(".*tmp-*"))
@@ -152,23 +170,33 @@ def _bad(s: TrajectoryStore, ep: Episode, match: str) -> None:
 def test_bad_episodes_are_refused_naming_key_and_episode(tmp_path):
     s = filled(tmp_path / "a.zarr", n=2)
     base = make_episode(2)
-    e = make_episode(2); e.data["gripper"] = np.zeros((len(e), 2), np.float32)
+    e = make_episode(2)
+    e.data["gripper"] = np.zeros((len(e), 2), np.float32)
     _bad(s, e, r"a.zarr: episode 2 .*keys differ.*unexpected \['gripper'\]")
-    e = make_episode(2); del e.data["joint_states"]
+    e = make_episode(2)
+    del e.data["joint_states"]
     _bad(s, e, r"missing \['joint_states'\]")
-    e = make_episode(2); e.data["joint_states"] = e.data["joint_states"][:, :6]
+    e = make_episode(2)
+    e.data["joint_states"] = e.data["joint_states"][:, :6]
     _bad(s, e, r"'joint_states' has per-step shape \(6,\).*store holds shape \(7,\)")
-    e = make_episode(2); e.data["action"] = e.data["action"].astype(np.float64)
+    e = make_episode(2)
+    e.data["action"] = e.data["action"].astype(np.float64)
     _bad(s, e, r"'action' .*dtype float64.*dtype float32")
     _bad(s, make_episode(2, T=0, frame=False), r"episode 2 .*empty episode \(T=0\)")
-    e = make_episode(2); e.data["action"] = e.data["action"][:-1]
+    e = make_episode(2)
+    e.data["action"] = e.data["action"][:-1]
     _bad(s, e, "different lengths")
-    e = make_episode(2); e.data["action"][3, 0] = np.inf
+    e = make_episode(2)
+    e.data["action"][3, 0] = np.inf
     _bad(s, e, r"'action' has non-finite values .* at step 3")
-    e = make_episode(2); e.data["joint_states"][0, 0] = np.nan
+    e = make_episode(2)
+    e.data["joint_states"][0, 0] = np.nan
     _bad(s, e, r"'joint_states' has non-finite values .* at step 0")
-    _bad(s, Episode(data=base.data, meta=base.meta, first_frame=np.zeros((8, 8, 3), np.uint8)),
-         r"first_frame has shape \(8, 8, 3\).*expected \(16, 16, 3\) uint8")
+    _bad(
+        s,
+        Episode(data=base.data, meta=base.meta, first_frame=np.zeros((8, 8, 3), np.uint8)),
+        r"first_frame has shape \(8, 8, 3\).*expected \(16, 16, 3\) uint8",
+    )
     _bad(s, Episode(data=base.data, meta=base.meta, first_frame=np.zeros((16, 16, 3), np.float32)), "first_frame")
     _bad(s, make_episode(2, frame=False), "first frame for every episode")
     _bad(s, Episode(data=base.data, meta={**base.meta.model_dump(), "source": "teacher"}), "invalid metadata")
@@ -243,6 +271,7 @@ def test_torn_tail_is_trimmed_on_open(tmp_path, end):
 
 def test_interrupted_append_in_process_recovers(tmp_path, monkeypatch):
     from seil_core.store import trajectories as store_mod  # the module whose _append_rows the class calls
+
     s = filled(tmp_path / "a.zarr", n=2)
     real, calls = store_mod._append_rows, []
 
@@ -298,8 +327,11 @@ def test_chunk_rewrites_are_atomic(tmp_path, monkeypatch):
 def _replay_buffer(path: Path, lengths: list[int], action_key: str = "action") -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     n = sum(lengths)
-    arrays = {action_key: rng.normal(size=(n, 2)).astype(np.float32), "state": rng.normal(size=(n, 5)),
-              "img": rng.integers(0, 256, (n, 12, 12, 3), dtype=np.uint8)}
+    arrays = {
+        action_key: rng.normal(size=(n, 2)).astype(np.float32),
+        "state": rng.normal(size=(n, 5)),
+        "img": rng.integers(0, 256, (n, 12, 12, 3), dtype=np.uint8),
+    }
     g = zarr.open_group(str(path), mode="w", zarr_format=2)
     for k, x in arrays.items():
         g.create_array(f"data/{k}", data=x, chunks=(7, *x.shape[1:]))
@@ -310,15 +342,21 @@ def _replay_buffer(path: Path, lengths: list[int], action_key: str = "action") -
 def test_import_replay_buffer_v2(tmp_path):
     lengths = [9, 4, 15]
     arrays = _replay_buffer(tmp_path / "rb.zarr", lengths)
-    s = import_replay_buffer(tmp_path / "rb.zarr", tmp_path / "demos.zarr", task_index=2, task_name="push_t",
-                             instruction="push the T")
+    s = import_replay_buffer(
+        tmp_path / "rb.zarr", tmp_path / "demos.zarr", task_index=2, task_name="push_t", instruction="push the T"
+    )
     assert len(s) == 3 and s.verify() and s.first_frame_shape == (12, 12, 3)
     ends = np.cumsum([0, *lengths])
     for i, ep in enumerate(s.iter_episodes()):
         for k in arrays:
-            np.testing.assert_array_equal(ep.data[k], arrays[k][ends[i]:ends[i + 1]])
+            np.testing.assert_array_equal(ep.data[k], arrays[k][ends[i] : ends[i + 1]])
         np.testing.assert_array_equal(ep.first_frame, arrays["img"][ends[i]])
-        assert (ep.meta.task_index, ep.meta.task_name, ep.meta.source, ep.meta.length) == (2, "push_t", "expert", lengths[i])
+        assert (ep.meta.task_index, ep.meta.task_name, ep.meta.source, ep.meta.length) == (
+            2,
+            "push_t",
+            "expert",
+            lengths[i],
+        )
         assert ep.meta.provenance == {"store": str(tmp_path / "rb.zarr"), "episode": i}
     with pytest.raises(StoreError, match="both data/state and data/action"):
         import_replay_buffer(tmp_path / "rb.zarr", tmp_path / "r2.zarr", action_key="state")
@@ -358,19 +396,39 @@ def test_cli_inspect_and_import(tmp_path):
     res = runner.invoke(app, ["inspect", s.path, "--json"])
     summary = json.loads(res.output)
     assert summary["fingerprint"] == fp and summary["per_task"]["1"] == {
-        "episodes": 2, "steps": sum(len(make_episode(i)) for i in (1, 4)), "successes": 1, "name": "task-1"}
+        "episodes": 2,
+        "steps": sum(len(make_episode(i)) for i in (1, 4)),
+        "successes": 1,
+        "name": "task-1",
+    }
     assert summary["per_source"]["expert"]["episodes"] == 2 and summary["bytes_on_disk"] > 0
     assert summary["keys"]["action"]["shape"] == [7] and summary["scored"] == 1
 
     res = runner.invoke(app, ["inspect", str(tmp_path / "nope.zarr")])
-    assert res.exit_code == 2 and res.output.strip().splitlines() == [f"error: {tmp_path / 'nope.zarr'}: no such store (nothing at this path)"]
+    assert res.exit_code == 2 and res.output.strip().splitlines() == [
+        f"error: {tmp_path / 'nope.zarr'}: no such store (nothing at this path)"
+    ]
     assert "Traceback" not in res.output
 
     _replay_buffer(tmp_path / "rb.zarr", [3, 4])
-    res = runner.invoke(app, ["import-replay", str(tmp_path / "rb.zarr"), "--out", str(tmp_path / "d.zarr"),
-                              "--task-name", "push_t", "--instruction", "push the T"])
+    res = runner.invoke(
+        app,
+        [
+            "import-replay",
+            str(tmp_path / "rb.zarr"),
+            "--out",
+            str(tmp_path / "d.zarr"),
+            "--task-name",
+            "push_t",
+            "--instruction",
+            "push the T",
+        ],
+    )
     assert res.exit_code == 0, res.output
-    assert "2 episodes, 7 steps" in res.output and TrajectoryStore.open(tmp_path / "d.zarr").meta(1).instruction == "push the T"
+    assert (
+        "2 episodes, 7 steps" in res.output
+        and TrajectoryStore.open(tmp_path / "d.zarr").meta(1).instruction == "push the T"
+    )
     for bad in (["nothing"], ["rb.zarr", "--source", "teacher"]):
         res = runner.invoke(app, ["import-replay", str(tmp_path / bad[0]), *bad[1:], "--out", str(tmp_path / "e.zarr")])
         assert res.exit_code == 2 and res.output.startswith("error: ") and len(res.output.strip().splitlines()) == 1

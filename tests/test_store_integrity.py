@@ -1,6 +1,7 @@
 """A finished store that is not what its checksum manifest says is never read: every command that
 consumes a store fails with one line naming the store, the array and the episodes, exits non-zero,
 and writes nothing; an interrupted append is trimmed, not reported as damage."""
+
 from __future__ import annotations
 
 import json
@@ -10,11 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _pools import synthetic_episode
 from typer.testing import CliRunner
 
-from _pools import synthetic_episode
 from seil_core.store import (
-    Episode, StoreDamage, StoreError, TrajectoryStore, concat, open_checked, open_finished, write_subset,
+    StoreDamage,
+    StoreError,
+    TrajectoryStore,
+    concat,
+    open_checked,
+    open_finished,
+    write_subset,
 )
 
 # 12 episodes of 40 steps with 32 px images: data/agentview_rgb holds 341 steps a chunk, so chunk 1
@@ -60,8 +67,11 @@ def selector(tmp_path_factory, clean) -> str:
 
     out = tmp_path_factory.mktemp("sel") / "selector"
     torch.set_num_threads(1)
-    train_selector(clean, out, SelectorConfig(variant="sequence", epochs=1, action_hidden=8, lstm_hidden=8,
-                                              head_hidden=8, batch_size=4))
+    train_selector(
+        clean,
+        out,
+        SelectorConfig(variant="sequence", epochs=1, action_hidden=8, lstm_hidden=8, head_hidden=8, batch_size=4),
+    )
     return str(out)
 
 
@@ -97,8 +107,20 @@ def commands(store: str, out: str, other: str, selector: str) -> dict[str, list[
     return {
         "inspect": ["inspect", store, "--verify"],
         "train": ["train", "--pool", store, "--out", out, "--steps", "2"],
-        "selector-train": ["selector", "train", "--demos", store, "--out", out, "--variant", "image",
-                           "--epochs", "1", "--image-size", "32"],
+        "selector-train": [
+            "selector",
+            "train",
+            "--demos",
+            store,
+            "--out",
+            out,
+            "--variant",
+            "image",
+            "--epochs",
+            "1",
+            "--image-size",
+            "32",
+        ],
         "selector-score": ["selector", "score", "--selector", selector, "--rollouts", store, "--out", out],
         "select": ["select", "--scored", store, "--out", out, "--k", "15"],
         "pool-merge-pool": ["pool", "merge", "--pool", store, "--add", other, "--out", out],
@@ -246,4 +268,4 @@ def test_clean_store_round_trips_through_every_reader(tmp_path, clean):
     both = concat([sub, s], tmp_path / "both.zarr")
     assert both.verify() and len(both) == EPISODES + 2
     np.testing.assert_array_equal(both.episode(0).data["agentview_rgb"], s.episode(3).data["agentview_rgb"])
-    assert np.array_equal(both.read_key("action")[: T], s.episode(3).data["action"])
+    assert np.array_equal(both.read_key("action")[:T], s.episode(3).data["action"])

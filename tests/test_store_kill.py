@@ -1,6 +1,7 @@
 """SIGKILL a process while it appends episodes, at random moments, and check the store after each kill:
 it opens, holds every episode whose append had returned, each equal to what was written, and takes
 appends again. Run as a script, this file is the appending child."""
+
 from __future__ import annotations
 
 import os
@@ -52,10 +53,15 @@ def check(path: Path, completed: list[int]) -> tuple[int, bool]:
     for k in ("action", "joint_states", "agentview_rgb"):
         np.testing.assert_array_equal(store.read_key(k), np.concatenate([e.data[k] for e in eps]), err_msg=k)
     np.testing.assert_array_equal(store.first_frames(), np.stack([e.first_frame for e in eps]))
-    assert [m.model_dump(exclude={"length"}) for m in store.metas()] == [e.meta.model_dump(exclude={"length"}) for e in eps]
+    assert [m.model_dump(exclude={"length"}) for m in store.metas()] == [
+        e.meta.model_dump(exclude={"length"}) for e in eps
+    ]
     g = zarr.open_group(str(path), mode="r")
-    torn = g["meta/episode_ends"].shape[0] > n or any(g[f"data/{k}"].shape[0] > store.n_steps for k in store.keys) \
+    torn = (
+        g["meta/episode_ends"].shape[0] > n
+        or any(g[f"data/{k}"].shape[0] > store.n_steps for k in store.keys)
         or any(g[f"meta/{k}"].shape[0] > n for k in g["meta"].array_keys())
+    )
     return n, torn
 
 

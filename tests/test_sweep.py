@@ -1,5 +1,6 @@
 """Sweeps: the product of suites x shots x rows x seeds as evolve runs; stages that runs share are
 computed once and copied; a finished run is never recomputed."""
+
 import json
 import os
 import subprocess
@@ -7,9 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import TINY_RUN
-from flows.caching import Artifact, copy_artifact, find_reusable, make_artifact, record_output, write_manifest
+
+from flows.caching import copy_artifact, find_reusable, make_artifact, record_output, write_manifest
 from flows.sweep import load_sweep
 from seil_core.config import ConfigError
 
@@ -25,7 +26,9 @@ def _write(path: Path, text: str) -> Path:
 def test_expansion_order_names_and_row_files(tmp_path):
     _write(tmp_path / "base.yaml", "suite: libero_object\ntasks: [0, 1]\nshots: 1\nrounds: 3\n")
     _write(tmp_path / "ablation" / "no-maug.yaml", "extends: ../base.yaml\nmaug: false\nrounds: 2\n")
-    sweep = _write(tmp_path / "sweeps" / "mini.yaml", """\
+    sweep = _write(
+        tmp_path / "sweeps" / "mini.yaml",
+        """\
 base: ../base.yaml
 run: {train_steps: 7}
 suites: [libero_object, libero_spatial]
@@ -34,7 +37,8 @@ seeds: [3, 4]
 rows:
   seil: {}
   no-maug: ../ablation/no-maug.yaml
-""")
+""",
+    )
     _, runs = load_sweep(sweep)
     assert len(runs) == 2 * 2 * 2 * 2
     # seed-major: every run of seed 3 before any of seed 4
@@ -44,21 +48,30 @@ rows:
     assert len({r.run for r in runs}) == len(runs)
     by_name = {r.run: r.config for r in runs}
     seil = by_name["mini-libero_spatial-2shot-seil-seed4"]
-    assert (seil.suite, seil.shots, seil.seed, seil.train_steps, seil.rounds, seil.maug) == \
-        ("libero_spatial", 2, 4, 7, 3, True)
+    assert (seil.suite, seil.shots, seil.seed, seil.train_steps, seil.rounds, seil.maug) == (
+        "libero_spatial",
+        2,
+        4,
+        7,
+        3,
+        True,
+    )
     # a row file's own fields override; its `extends` does not re-apply the base over the sweep's `run`
     row = by_name["mini-libero_object-2shot-no-maug-seed3"]
     assert (row.maug, row.rounds, row.train_steps) == (False, 2, 7)
 
 
-@pytest.mark.parametrize("body, message", [
-    ("base: base.yaml\nrows: {a: {k: 0}}\n", "row 'a'"),
-    ("base: base.yaml\nrows: {a: nothere.yaml}\n", "no such config file"),
-    ("base: base.yaml\nseeds: []\n", "seeds"),
-    ("base: base.yaml\nsuites: [libero_100]\n", "suites"),
-    ("base: missing.yaml\n", "missing.yaml"),
-    ("base: base.yaml\nrows: {'a b': {}}\n", "row names"),
-])
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ("base: base.yaml\nrows: {a: {k: 0}}\n", "row 'a'"),
+        ("base: base.yaml\nrows: {a: nothere.yaml}\n", "no such config file"),
+        ("base: base.yaml\nseeds: []\n", "seeds"),
+        ("base: base.yaml\nsuites: [libero_100]\n", "suites"),
+        ("base: missing.yaml\n", "missing.yaml"),
+        ("base: base.yaml\nrows: {'a b': {}}\n", "row names"),
+    ],
+)
 def test_bad_sweep_names_the_problem(tmp_path, body, message):
     _write(tmp_path / "base.yaml", "suite: libero_object\n")
     with pytest.raises(ConfigError, match=message) as e:
@@ -108,16 +121,25 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     _write(tmp_path / "tiny.yaml", TINY_RUN)
     sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
     env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
-    cmd = [str(Path(sys.executable).with_name("seil")), "sweep", "--config", str(sweep), "--root", str(tmp_path / "art")]
+    cmd = [
+        str(Path(sys.executable).with_name("seil")),
+        "sweep",
+        "--config",
+        str(sweep),
+        "--root",
+        str(tmp_path / "art"),
+    ]
     done = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout + done.stderr
     record = json.loads((tmp_path / "art" / "sweeps" / "mini" / "sweep.json").read_text())
     assert [(r["row"], r["status"]) for r in record["runs"]] == [("ascending", "finished"), ("uniform", "finished")]
     first, second = (json.loads((Path(r["run_dir"]) / "summary.json").read_text()) for r in record["runs"])
     # The second row differs only in the scheme: everything up to round 0's rollouts is copied...
-    shared = {"expert-demos": second["run_stages"]["expert-demos"],
-              "train-selector": second["run_stages"]["train-selector"],
-              **{f"r0:{k}": v for k, v in second["rounds"][0]["stages"].items() if k != "select" and k != "merge-pool"}}
+    shared = {
+        "expert-demos": second["run_stages"]["expert-demos"],
+        "train-selector": second["run_stages"]["train-selector"],
+        **{f"r0:{k}": v for k, v in second["rounds"][0]["stages"].items() if k != "select" and k != "merge-pool"},
+    }
     for name, stage in shared.items():
         assert stage["reused_from"] and "-ascending-" in stage["reused_from"], (name, stage)
     # ...the selection (and what depends on it) is its own
@@ -169,8 +191,14 @@ def test_interrupted_sweep_records_the_run_as_stopped(tmp_path):
     _write(tmp_path / "tiny.yaml", TINY_RUN)
     sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
     env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
-    done = subprocess.run([sys.executable, "-c", STOPPING_SWEEP, str(sweep), str(tmp_path / "art")],
-                          env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, "-c", STOPPING_SWEEP, str(sweep), str(tmp_path / "art")],
+        env=env,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 130, done.stdout + done.stderr
     record = json.loads((tmp_path / "art" / "sweeps" / "mini" / "sweep.json").read_text())
     assert [r["status"].split(" ")[0] for r in record["runs"]] == ["stopped", "pending"], record["runs"]
@@ -184,16 +212,22 @@ def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
     _write(tmp_path / "tiny.yaml", TINY_RUN)
     sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
     res = CliRunner().invoke(app, ["sweep", "--config", str(sweep), "--suite", "libero_goal"])
-    assert res.exit_code == 2 and "--suite libero_goal: not in" in res.output and "its values: libero_object" in res.output
+    assert (
+        res.exit_code == 2 and "--suite libero_goal: not in" in res.output and "its values: libero_object" in res.output
+    )
     res = CliRunner().invoke(app, ["sweep", "--config", str(sweep), "--seed", "0", "--seed", "3"])
     assert res.exit_code == 2 and "--seed 3: not in" in res.output and "its values: 0)" in res.output, res.output
     # --dry-run lists what the same --seed / --suite choice would run
     two = _write(tmp_path / "two.yaml", TINY_SWEEP.replace("run: {k: 1}", "run: {k: 1}\nseeds: [0, 1]"))
-    res = CliRunner().invoke(app, ["sweep", "--config", str(two), "--root", str(tmp_path / "art"), "--dry-run", "--seed", "1"])
+    res = CliRunner().invoke(
+        app, ["sweep", "--config", str(two), "--root", str(tmp_path / "art"), "--dry-run", "--seed", "1"]
+    )
     assert res.exit_code == 0, res.output
     lines = res.output.splitlines()
     assert [line.split("  ")[0] for line in lines] == ["not run (seed not selected)"] * 2 + ["to run"] * 2, lines
-    assert all(line.endswith("seed1") for line in lines[2:]) and all(line.endswith("seed0") for line in lines[:2]), lines
+    assert all(line.endswith("seed1") for line in lines[2:]) and all(line.endswith("seed0") for line in lines[:2]), (
+        lines
+    )
 
 
 def test_a_run_recorded_before_a_field_existed_is_the_same_run():
@@ -236,9 +270,19 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
     old = [_finished_run(results / "runs" / r.run, r.config) for r in runs if r.seed == 0]
     new = [_finished_run(art / "runs" / r.run, r.config) for r in runs if r.seed == 1]
     stale = [_finished_run(results / "runs" / r.run, r.config, code="0123456789abcdef") for r in runs if r.seed == 2]
-    record = {"name": "mini", "config_path": str(cfg_path), "runs": [
-        {"run": r.run, "run_dir": str(art / "runs" / r.run), "seed": r.seed,
-         "status": "finished" if r.seed == 1 else "not run (seed not selected)"} for r in runs]}
+    record = {
+        "name": "mini",
+        "config_path": str(cfg_path),
+        "runs": [
+            {
+                "run": r.run,
+                "run_dir": str(art / "runs" / r.run),
+                "seed": r.seed,
+                "status": "finished" if r.seed == 1 else "not run (seed not selected)",
+            }
+            for r in runs
+        ],
+    }
     _write(art / "sweeps" / "mini" / "sweep.json", json.dumps(record))
     assert committed(cfg_path, results, seeds=[0]) and not committed(cfg_path, results, seeds=[1])
     assert not committed(cfg_path, results, seeds=[2]) and not committed(cfg_path, results)
@@ -251,6 +295,9 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
     for src in new:  # copied: the records, not the outputs
         dst = results / "runs" / src.name
         assert sorted(str(p.relative_to(dst)) for p in dst.rglob("*") if p.is_file()) == [
-            "config.yaml", "round-0/eval-base.json", "summary.json"]
+            "config.yaml",
+            "round-0/eval-base.json",
+            "summary.json",
+        ]
     assert not any(d.exists() for d in stale)  # other code's records do not outlive it
     assert committed(cfg_path, results, seeds=[0]) and committed(cfg_path, results, seeds=[1])

@@ -1,4 +1,5 @@
 """Training: checkpoints, exact resume, both observation modes, bad input, the `seil train` command."""
+
 from __future__ import annotations
 
 import hashlib
@@ -11,12 +12,24 @@ from _pools import make_pool
 from typer.testing import CliRunner
 
 from seil_core.policy import PolicyError, load_policy, read_checkpoint
-from seil_core.store import TrajectoryStore
 from seil_core.policy_config import PolicyConfig
+from seil_core.store import TrajectoryStore
 from seil_core.train import lr_at, train
 
-TINY = dict(n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, image_channels=8,
-            image_size=32, batch_size=8, lang_encoder="learned", checkpoint_every=10, log_every=5)
+TINY = dict(
+    n_layer=1,
+    n_head=2,
+    n_embd=32,
+    repr_dim=32,
+    lang_hidden=32,
+    lang_dim=16,
+    image_channels=8,
+    image_size=32,
+    batch_size=8,
+    lang_encoder="learned",
+    checkpoint_every=10,
+    log_every=5,
+)
 CONSTANT = {**TINY, "lr_schedule": "constant"}  # the cpu preset's schedule is cosine
 
 
@@ -51,7 +64,12 @@ def test_resume_is_exact(state_pool, tmp_path, schedule):
     straight = train(state_pool, tmp_path / "a", steps=40, overrides=cfg, progress=False)
     assert straight.name == "checkpoint-40.pt"
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
-        "checkpoint-10.pt", "checkpoint-20.pt", "checkpoint-30.pt", "checkpoint-40.pt", "checkpoint-latest.pt"]
+        "checkpoint-10.pt",
+        "checkpoint-20.pt",
+        "checkpoint-30.pt",
+        "checkpoint-40.pt",
+        "checkpoint-latest.pt",
+    ]
     if schedule == "constant":  # a 20-step run, extended to 40 later
         half = train(state_pool, tmp_path / "b", steps=20, overrides=cfg, progress=False)
     else:  # the schedule is fixed by `steps`: a 40-step run that stopped after its step-20 checkpoint
@@ -94,8 +112,10 @@ def test_lr_schedule(state_pool, tmp_path):
     with pytest.raises(PolicyError, match=r"steps: checkpoint 20, this run 30\) \(a cosine lr schedule is fixed"):
         train(state_pool, tmp_path / "cos", steps=30, overrides=TINY, progress=False)
     train(state_pool, tmp_path / "const", steps=20, overrides=CONSTANT, progress=False)
-    assert read_checkpoint(train(state_pool, tmp_path / "const", steps=30, overrides=CONSTANT,
-                                 progress=False))["step"] == 30
+    assert (
+        read_checkpoint(train(state_pool, tmp_path / "const", steps=30, overrides=CONSTANT, progress=False))["step"]
+        == 30
+    )
 
 
 def test_checkpoint_contents_and_policy(state_pool, tmp_path):
@@ -122,8 +142,9 @@ def test_checkpoint_contents_and_policy(state_pool, tmp_path):
 
 def test_rgb_training(tmp_path):
     pool = make_pool(tmp_path / "rgb.zarr", obs="rgb", img=64, T=12)  # 64 px pool, 32 px policy: resized
-    ckpt_path = train(pool, tmp_path / "run", steps=4, overrides={**TINY, "obs_mode": "rgb", "history": 2},
-                      progress=False)
+    ckpt_path = train(
+        pool, tmp_path / "run", steps=4, overrides={**TINY, "obs_mode": "rgb", "history": 2}, progress=False
+    )
     runner = load_policy(ckpt_path, ema=True)
     assert runner.obs_mode == "rgb" and runner.config.history == 2
     ep = TrajectoryStore.open(pool).episode(0)
@@ -155,11 +176,15 @@ def test_out_dir_of_another_run_is_not_overwritten(tmp_path, state_pool):
     before = {p.name: _digest(p) for p in out.iterdir()}
     other_pool = make_pool(tmp_path / "other.zarr", tasks=3)
     for resume in (True, False):
-        with pytest.raises(PolicyError, match="holds a checkpoint of another config \\(n_layer: checkpoint 1, this run 2"):
+        with pytest.raises(
+            PolicyError, match="holds a checkpoint of another config \\(n_layer: checkpoint 1, this run 2"
+        ):
             train(state_pool, out, steps=20, overrides={**CONSTANT, "n_layer": 2}, progress=False, resume=resume)
         with pytest.raises(PolicyError, match="holds a checkpoint of another config \\(obs_mode"):
             train(state_pool, out, steps=20, overrides={**CONSTANT, "obs_mode": "rgb"}, progress=False, resume=resume)
-        with pytest.raises(PolicyError, match="holds a checkpoint of another pool \\(episodes: checkpoint 4, this run 6"):
+        with pytest.raises(
+            PolicyError, match="holds a checkpoint of another pool \\(episodes: checkpoint 4, this run 6"
+        ):
             train(other_pool, out, steps=20, overrides=CONSTANT, progress=False, resume=resume)
     with pytest.raises(PolicyError, match="already trained 10 steps, more than the 5"):
         train(state_pool, out, steps=5, overrides=CONSTANT, progress=False)
@@ -182,9 +207,8 @@ def test_load_rejects_weights_of_another_architecture(tmp_path, state_pool):
 
 
 def test_cli(tmp_path, state_pool, monkeypatch):
-    from flows.cli import app
-
     import seil_core.train as train_module
+    from flows.cli import app
 
     calls, real_train = {}, train_module.train
 
@@ -194,8 +218,10 @@ def test_cli(tmp_path, state_pool, monkeypatch):
 
     monkeypatch.setattr(train_module, "train", fake_train)
     runner = CliRunner()
-    res = runner.invoke(app, ["train", "--pool", state_pool, "--out", str(tmp_path / "run"), "--steps", "3",
-                              "--seed", "2", "--no-resume"])
+    res = runner.invoke(
+        app,
+        ["train", "--pool", state_pool, "--out", str(tmp_path / "run"), "--steps", "3", "--seed", "2", "--no-resume"],
+    )
     assert res.exit_code == 0, res.output
     assert "checkpoint-3.pt" in res.output
     assert calls["preset"] == "cpu" and calls["steps"] == 3 and calls["seed"] == 2 and calls["resume"] is False

@@ -5,6 +5,7 @@ in the rendered DOM (the UI is a single-page app: --dump-dom after a virtual-tim
 And the UI's Retry on a crashed evolve run, through the API call the UI's button makes.
 
 Chromium comes from the project's set-up (scripts/setup.sh installs Debian's chromium)."""
+
 from __future__ import annotations
 
 import json
@@ -27,8 +28,9 @@ CHROMIUM = "/usr/bin/chromium"
 BIN = Path(sys.executable).parent
 
 pytestmark = [pytest.mark.slow]
-needs_chromium = pytest.mark.skipif(not Path(CHROMIUM).exists(),
-                                    reason=f"{CHROMIUM} absent (scripts/setup.sh installs Debian's chromium)")
+needs_chromium = pytest.mark.skipif(
+    not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} absent (scripts/setup.sh installs Debian's chromium)"
+)
 
 
 def _free_port() -> int:
@@ -50,10 +52,22 @@ def _wait_for(predicate, timeout_s: float, what: str, proc: subprocess.Popen, lo
 
 
 def _chromium(url: str, profile: Path, *extra: str) -> str:
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           "--disable-dev-shm-usage", f"--user-data-dir={profile}", "--virtual-time-budget=15000",
-           *extra, url]
+    cmd = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-dev-shm-usage",
+        f"--user-data-dir={profile}",
+        "--virtual-time-budget=15000",
+        *extra,
+        url,
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
     assert r.returncode == 0, r.stderr[-2000:]
     return r.stdout
@@ -69,12 +83,22 @@ def _serve(tmp_path: Path) -> tuple[subprocess.Popen, int, dict, Path]:
     """`seil serve` on a free loopback port with its own PREFECT_HOME (artifact root tmp/root)."""
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_")}
-    env |= {"PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
-            "PREFECT_LOGGING_LEVEL": "WARNING", "OMP_NUM_THREADS": "1"}
+    env |= {
+        "PREFECT_HOME": str(tmp_path / "prefect"),
+        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+        "PREFECT_LOGGING_LEVEL": "WARNING",
+        "OMP_NUM_THREADS": "1",
+    }
     log = tmp_path / "serve.log"
     with open(log, "wb") as fh:
-        proc = subprocess.Popen([str(BIN / "seil"), "serve", "--port", str(port), "--root", str(tmp_path / "root")],
-                                cwd=REPO, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(
+            [str(BIN / "seil"), "serve", "--port", str(port), "--root", str(tmp_path / "root")],
+            cwd=REPO,
+            env=env,
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
     return proc, port, env, log
 
 
@@ -104,10 +128,31 @@ def test_served_ui_shows_deployment_and_finished_run(tmp_path):
 
         out = tmp_path / "demos.zarr"
         run = subprocess.run(
-            [str(BIN / "prefect"), "deployment", "run", "seil-demos/demos", "--param", "suite=libero_object",
-             "--param", "shots=1", "--param", "tasks=[0]", "--param", "workers=1", "--param", f"out={out}",
-             "--watch", "--watch-timeout", "150"],
-            cwd=REPO, env=env | {"PREFECT_API_URL": api}, capture_output=True, text=True, timeout=180)
+            [
+                str(BIN / "prefect"),
+                "deployment",
+                "run",
+                "seil-demos/demos",
+                "--param",
+                "suite=libero_object",
+                "--param",
+                "shots=1",
+                "--param",
+                "tasks=[0]",
+                "--param",
+                "workers=1",
+                "--param",
+                f"out={out}",
+                "--watch",
+                "--watch-timeout",
+                "150",
+            ],
+            cwd=REPO,
+            env=env | {"PREFECT_API_URL": api},
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
         assert run.returncode == 0 and "Completed" in run.stdout, run.stdout[-3000:] + run.stderr[-3000:]
         run_name = re.search(r"Created flow run '([^']+)'", run.stdout).group(1)
         run_id = re.search(r"UUID: ([0-9a-f-]{36})", run.stdout).group(1)
@@ -129,20 +174,27 @@ def test_served_ui_shows_deployment_and_finished_run(tmp_path):
         assert run_name in page and "Completed" in page, page[:3000]
 
         shot = tmp_path / "run.png"
-        _chromium(f"http://127.0.0.1:{port}/runs/flow-run/{run_id}", profile, f"--screenshot={shot}",
-                  "--window-size=1280,900")
+        _chromium(
+            f"http://127.0.0.1:{port}/runs/flow-run/{run_id}", profile, f"--screenshot={shot}", "--window-size=1280,900"
+        )
         assert shot.stat().st_size > 10_000
         if os.environ.get("SEIL_UI_SCREENSHOT"):
             shutil.copy(shot, os.environ["SEIL_UI_SCREENSHOT"])
-        print(f"served after {t_served:.0f} s, run finished after {t_run:.0f} s, lists after {t_lists:.0f} s, "
-              f"browser checks done after {time.monotonic() - t0:.0f} s")
+        print(
+            f"served after {t_served:.0f} s, run finished after {t_run:.0f} s, lists after {t_lists:.0f} s, "
+            f"browser checks done after {time.monotonic() - t0:.0f} s"
+        )
     finally:
         _stop(proc)
 
 
 def _api(api: str, method: str, path: str, body: dict | None = None) -> dict:
-    req = urllib.request.Request(f"{api}{path}", method=method, data=None if body is None else json.dumps(body).encode(),
-                                 headers={"Content-Type": "application/json"})
+    req = urllib.request.Request(
+        f"{api}{path}",
+        method=method,
+        data=None if body is None else json.dumps(body).encode(),
+        headers={"Content-Type": "application/json"},
+    )
     with urllib.request.urlopen(req, timeout=30) as r:
         return json.loads(r.read() or b"null")
 
@@ -177,8 +229,14 @@ def test_ui_retry_of_a_crashed_evolve_resumes_from_its_finished_stages(tmp_path)
     r0 = tmp_path / "root" / "runs" / "retried" / "round-000"
     try:
         _wait_for(lambda: "deployments are being served" in log.read_text(), 120, "the served deployments", proc, log)
-        run = subprocess.run([str(BIN / "prefect"), "deployment", "run", "seil-evolve/evolve", "--params", json.dumps(params)],
-                             cwd=REPO, env=env | {"PREFECT_API_URL": api}, capture_output=True, text=True, timeout=120)
+        run = subprocess.run(
+            [str(BIN / "prefect"), "deployment", "run", "seil-evolve/evolve", "--params", json.dumps(params)],
+            cwd=REPO,
+            env=env | {"PREFECT_API_URL": api},
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         run_id = re.search(r"UUID: ([0-9a-f-]{36})", run.stdout).group(1)
 
@@ -186,8 +244,13 @@ def test_ui_retry_of_a_crashed_evolve_resumes_from_its_finished_stages(tmp_path)
             return _api(api, "GET", f"/flow_runs/{run_id}")["state"]
 
         # Kill the run's processes once round 0 has evaluated both models (its rollouts come next).
-        _wait_for(lambda: (r0 / "eval-base.json.stage.json").exists() and (r0 / "eval-ema.json.stage.json").exists(),
-                  300, "round 0's evaluations", proc, log)
+        _wait_for(
+            lambda: (r0 / "eval-base.json.stage.json").exists() and (r0 / "eval-ema.json.stage.json").exists(),
+            300,
+            "round 0's evaluations",
+            proc,
+            log,
+        )
         assert not (r0 / "selected.zarr.stage.json").exists()
         pids = _wait_for(lambda: _processes_of_flow_run(run_id), 30, "the flow run's process", proc, log)
         for pid in pids:
@@ -199,11 +262,20 @@ def test_ui_retry_of_a_crashed_evolve_resumes_from_its_finished_stages(tmp_path)
         assert not (tmp_path / "root" / "runs" / "retried" / "summary.json").exists()
 
         # The UI's Retry (prefect/server/ui: retryFlowRun -> set_state, force false)
-        answer = _api(api, "POST", f"/flow_runs/{run_id}/set_state", {
-            "state": {"type": "SCHEDULED", "name": "AwaitingRetry", "message": "Retry from the UI"}, "force": False})
+        answer = _api(
+            api,
+            "POST",
+            f"/flow_runs/{run_id}/set_state",
+            {"state": {"type": "SCHEDULED", "name": "AwaitingRetry", "message": "Retry from the UI"}, "force": False},
+        )
         assert answer["status"] == "ACCEPT", (crashed, answer)
-        done = _wait_for(lambda: (s := state())["type"] in ("COMPLETED", "FAILED", "CRASHED") and s, 400,
-                         "the retried run", proc, log)
+        done = _wait_for(
+            lambda: (s := state())["type"] in ("COMPLETED", "FAILED", "CRASHED") and s,
+            400,
+            "the retried run",
+            proc,
+            log,
+        )
         assert done["type"] == "COMPLETED", done
         summary = json.loads((tmp_path / "root" / "runs" / "retried" / "summary.json").read_text())
         r0_stages = summary["rounds"][0]["stages"]

@@ -1,4 +1,5 @@
 """The worker pool: results for every job, crashes and hangs detected, retried or reported."""
+
 from __future__ import annotations
 
 import os
@@ -36,8 +37,10 @@ def episode(env, job):
 def test_results_for_every_job_and_progress():
     seen = []
     with WorkerPool(2, episode, timeout_s=60) as pool:
-        results = pool.run([Job(None, payload=i) for i in range(6)] + [Job(None, payload="threads")],
-                           progress=lambda done, total, r: seen.append((done, total)))
+        results = pool.run(
+            [Job(None, payload=i) for i in range(6)] + [Job(None, payload="threads")],
+            progress=lambda done, total, r: seen.append((done, total)),
+        )
     assert [r.job_id for r in results] == list(range(7))
     assert all(r.ok and r.attempts == 1 for r in results)
     assert [r.value[1] for r in results[:6]] == list(range(6))
@@ -56,8 +59,14 @@ def test_exception_is_a_failed_result_with_traceback():
 
 def test_crash_retried_then_reported():
     with WorkerPool(2, episode, timeout_s=60, retries=1) as pool:
-        results = pool.run([Job(None, payload="crash-once"), Job(None, payload="crash"),
-                            Job(None, payload="segfault"), Job(None, payload="fine")])
+        results = pool.run(
+            [
+                Job(None, payload="crash-once"),
+                Job(None, payload="crash"),
+                Job(None, payload="segfault"),
+                Job(None, payload="fine"),
+            ]
+        )
         assert pool.replaced == 5  # crash-once 1, crash 2, segfault 2
     once, always, segv, fine = results
     assert once.ok and once.attempts == 2 and "exit code 3" in once.history[0]
@@ -69,8 +78,9 @@ def test_crash_retried_then_reported():
 def test_hang_times_out_retried_or_reported():
     with WorkerPool(2, episode, timeout_s=3, retries=1) as pool:
         t0 = time.monotonic()
-        hang, once, fine = pool.run([Job(None, payload="hang"), Job(None, payload="hang-once"),
-                                     Job(None, payload="fine")])
+        hang, once, fine = pool.run(
+            [Job(None, payload="hang"), Job(None, payload="hang-once"), Job(None, payload="fine")]
+        )
         assert time.monotonic() - t0 < 30
     assert not hang.ok and hang.attempts == 2 and "timeout" in hang.error
     assert once.ok and once.attempts == 2 and "timeout" in once.history[0]

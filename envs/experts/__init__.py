@@ -26,41 +26,137 @@ run_expert_episode`, `experts.closing_axis`). They are the same objects as in th
 modules look each other's names up in their own namespaces: to replace a function for a test,
 patch it in the module that calls it (e.g. `envs.experts.expert.program_from_goal`), not here.
 """
+
 from __future__ import annotations
 
-from envs.experts.scene import (CLEARANCE, FINGER_BELOW_EEF, GRIP_CLOSE, GRIP_OPEN, GRIPPER_COMMAND_STEP,
-                                GRIPPER_FULL_OPENING, GRIPPER_MAX_WIDTH, POS_SCALE, R_DOWN, ROT_SCALE,
-                                Action, Program, Scene, rot_error, rotz, wrap_half_turn, yaw_of)
-from envs.experts.motion import ABORTED, Hand, actuate_gripper, descend, follow, guarded, move_to, servo
-from envs.experts.grasping import (COMFORT_REACH, FINGER_HEIGHT, FINGER_THICKNESS, FINGERS_HALF,
-                                   HAND_ABOVE_EEF, HAND_HALF, REACH_PENALTY, RIM_PRESHAPE, Grasp,
-                                   closing_axis, extent, grasp_candidates, grasp_clearance, grasp_for,
-                                   graspable, handle_grasps)
 from envs.experts.clearance import Footprint, clear_path, obstacle_top, required_z
+from envs.experts.expert import (
+    MAX_ACTION_STEP,
+    SETTLE_AFTER_DONE,
+    TASK_OVERRIDES,
+    Expert,
+    expert_for,
+    run_expert_episode,
+)
+from envs.experts.grasping import (
+    COMFORT_REACH,
+    FINGER_HEIGHT,
+    FINGER_THICKNESS,
+    FINGERS_HALF,
+    HAND_ABOVE_EEF,
+    HAND_HALF,
+    REACH_PENALTY,
+    RIM_PRESHAPE,
+    Grasp,
+    closing_axis,
+    extent,
+    grasp_candidates,
+    grasp_clearance,
+    grasp_for,
+    graspable,
+    handle_grasps,
+)
+from envs.experts.motion import ABORTED, Hand, actuate_gripper, descend, follow, guarded, move_to, servo
+from envs.experts.programs import (
+    articulated_region,
+    free_spot,
+    pick_and_place,
+    place_target,
+    plan_from_goal,
+    program_from_goal,
+    site_owner,
+)
+from envs.experts.scene import (
+    CLEARANCE,
+    FINGER_BELOW_EEF,
+    GRIP_CLOSE,
+    GRIP_OPEN,
+    GRIPPER_COMMAND_STEP,
+    GRIPPER_FULL_OPENING,
+    GRIPPER_MAX_WIDTH,
+    POS_SCALE,
+    R_DOWN,
+    ROT_SCALE,
+    Action,
+    Program,
+    Scene,
+    rot_error,
+    rotz,
+    wrap_half_turn,
+    yaw_of,
+)
 from envs.experts.skills import operate_drawer, pick, place, push, slide_clear, turn_knob
-from envs.experts.programs import (articulated_region, free_spot, pick_and_place, place_target,
-                                   plan_from_goal, program_from_goal, site_owner)
-from envs.experts.expert import (MAX_ACTION_STEP, SETTLE_AFTER_DONE, TASK_OVERRIDES, Expert, expert_for,
-                                 run_expert_episode)
 
 __all__ = [
     # scene
-    "CLEARANCE", "FINGER_BELOW_EEF", "GRIP_CLOSE", "GRIP_OPEN", "GRIPPER_COMMAND_STEP",
-    "GRIPPER_FULL_OPENING", "GRIPPER_MAX_WIDTH", "POS_SCALE", "R_DOWN", "ROT_SCALE",
-    "Action", "Program", "Scene", "rot_error", "rotz", "wrap_half_turn", "yaw_of",
+    "CLEARANCE",
+    "FINGER_BELOW_EEF",
+    "GRIP_CLOSE",
+    "GRIP_OPEN",
+    "GRIPPER_COMMAND_STEP",
+    "GRIPPER_FULL_OPENING",
+    "GRIPPER_MAX_WIDTH",
+    "POS_SCALE",
+    "R_DOWN",
+    "ROT_SCALE",
+    "Action",
+    "Program",
+    "Scene",
+    "rot_error",
+    "rotz",
+    "wrap_half_turn",
+    "yaw_of",
     # motion
-    "ABORTED", "Hand", "actuate_gripper", "descend", "follow", "guarded", "move_to", "servo",
+    "ABORTED",
+    "Hand",
+    "actuate_gripper",
+    "descend",
+    "follow",
+    "guarded",
+    "move_to",
+    "servo",
     # grasping
-    "COMFORT_REACH", "FINGER_HEIGHT", "FINGER_THICKNESS", "FINGERS_HALF", "HAND_ABOVE_EEF", "HAND_HALF",
-    "REACH_PENALTY", "RIM_PRESHAPE", "Grasp", "closing_axis", "extent", "grasp_candidates",
-    "grasp_clearance", "grasp_for", "graspable", "handle_grasps",
+    "COMFORT_REACH",
+    "FINGER_HEIGHT",
+    "FINGER_THICKNESS",
+    "FINGERS_HALF",
+    "HAND_ABOVE_EEF",
+    "HAND_HALF",
+    "REACH_PENALTY",
+    "RIM_PRESHAPE",
+    "Grasp",
+    "closing_axis",
+    "extent",
+    "grasp_candidates",
+    "grasp_clearance",
+    "grasp_for",
+    "graspable",
+    "handle_grasps",
     # clearance
-    "Footprint", "clear_path", "obstacle_top", "required_z",
+    "Footprint",
+    "clear_path",
+    "obstacle_top",
+    "required_z",
     # skills
-    "operate_drawer", "pick", "place", "push", "slide_clear", "turn_knob",
+    "operate_drawer",
+    "pick",
+    "place",
+    "push",
+    "slide_clear",
+    "turn_knob",
     # programs
-    "articulated_region", "free_spot", "pick_and_place", "place_target", "plan_from_goal",
-    "program_from_goal", "site_owner",
+    "articulated_region",
+    "free_spot",
+    "pick_and_place",
+    "place_target",
+    "plan_from_goal",
+    "program_from_goal",
+    "site_owner",
     # expert
-    "MAX_ACTION_STEP", "SETTLE_AFTER_DONE", "TASK_OVERRIDES", "Expert", "expert_for", "run_expert_episode",
+    "MAX_ACTION_STEP",
+    "SETTLE_AFTER_DONE",
+    "TASK_OVERRIDES",
+    "Expert",
+    "expert_for",
+    "run_expert_episode",
 ]

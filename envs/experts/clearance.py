@@ -2,6 +2,7 @@
 what moves with the hand, and a path to above a goal that keeps every footprint CLEARANCE above
 the other objects.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -11,13 +12,12 @@ import numpy as np
 from envs.experts.grasping import closing_axis
 from envs.experts.scene import CLEARANCE, Scene
 
-
 # ----------------------------------------------------------------------------------------------
 # clearance
 # ----------------------------------------------------------------------------------------------
 
-def obstacle_top(s: Scene, a_xy: np.ndarray, b_xy: np.ndarray, radius: float,
-                 exclude: tuple[str, ...] = ()) -> float:
+
+def obstacle_top(s: Scene, a_xy: np.ndarray, b_xy: np.ndarray, radius: float, exclude: tuple[str, ...] = ()) -> float:
     """Highest top of any object whose bounding box comes within `radius` of the segment a-b."""
     top = -np.inf
     for o in s.object_names():
@@ -43,14 +43,14 @@ class Footprint:
     """Something moving with the hand, seen from above: a rectangle (half-extents along the
     fingers' closing axis and across it, at the hand's yaw) or a disc (radius), centred at
     `offset` from the eef in xy, whose lowest point is `bottom` metres relative to the eef."""
+
     bottom: float
     half: tuple[float, float] | None = None
     radius: float | None = None
     offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
 
-def required_z(points: np.ndarray, obstacles: np.ndarray, yaw: float,
-               footprints: list[Footprint]) -> np.ndarray:
+def required_z(points: np.ndarray, obstacles: np.ndarray, yaw: float, footprints: list[Footprint]) -> np.ndarray:
     """For each eef xy in `points`, the lowest eef height keeping every footprint CLEARANCE above
     the obstacle vertices beneath it."""
     a = closing_axis(yaw)
@@ -69,8 +69,16 @@ def required_z(points: np.ndarray, obstacles: np.ndarray, yaw: float,
     return z
 
 
-def clear_path(s: Scene, start: np.ndarray, goal: np.ndarray, yaw: float, footprints: list[Footprint],
-               exclude: tuple[str, ...], spacing: float = 0.01, window: int = 2) -> np.ndarray:
+def clear_path(
+    s: Scene,
+    start: np.ndarray,
+    goal: np.ndarray,
+    yaw: float,
+    footprints: list[Footprint],
+    exclude: tuple[str, ...],
+    spacing: float = 0.01,
+    window: int = 2,
+) -> np.ndarray:
     """Waypoints (K, 3) from `start` to above `goal` (xy; its z is the lowest height allowed at
     the end), straight in xy, each as low as the footprints' clearance over other objects allows."""
     obstacles = [s.surface_points(o) for o in s.object_names() if o not in exclude]
@@ -78,7 +86,7 @@ def clear_path(s: Scene, start: np.ndarray, goal: np.ndarray, yaw: float, footpr
     n = max(2, int(np.linalg.norm(goal[:2] - start[:2]) / spacing) + 1)
     xy = start[:2] + (goal[:2] - start[:2]) * np.linspace(0.0, 1.0, n)[:, None]
     z = required_z(xy, obstacles, yaw, footprints)
-    z = np.array([z[max(0, i - window):i + window + 1].max() for i in range(n)])
+    z = np.array([z[max(0, i - window) : i + window + 1].max() for i in range(n)])
     z = np.maximum(z, goal[2])
     z[0] = max(z[0], start[2])
     pts = np.column_stack([xy, z])

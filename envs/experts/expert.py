@@ -2,6 +2,7 @@
 run one action per step, its arm actions rate-limited), `expert_for(env)` and
 `run_expert_episode`.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
@@ -73,8 +74,7 @@ def expert_for(env) -> Expert:
     return Expert(name, lambda s: program_from_goal(s, goal))
 
 
-def run_expert_episode(env, init_state, eaug=None, seed=None, record=True, max_steps=None,
-                       stop_on_success=False):
+def run_expert_episode(env, init_state, eaug=None, seed=None, record=True, max_steps=None, stop_on_success=False):
     """One expert episode from an initial state (index or flattened state), optionally E_aug-
     perturbed. Returns (observations, actions, success, info): observations[t] is what the expert
     saw before actions[t]; success is LIBERO's check, ever true within the horizon."""
@@ -106,7 +106,12 @@ def run_expert_episode(env, init_state, eaug=None, seed=None, record=True, max_s
         success = success or bool(step_info.get("success", False))
         if done or (stop_on_success and success):
             break
-    info = {"steps": steps, "expert_outcome": expert.outcome, "expert_finished": expert.done,
-            "expert_events": list(expert.scene.events),
-            "task": env.spec.name, **{k: v for k, v in step_info.items() if k != "success"}}
+    info = {
+        "steps": steps,
+        "expert_outcome": expert.outcome,
+        "expert_finished": expert.done,
+        "expert_events": list(expert.scene.events),
+        "task": env.spec.name,
+        **{k: v for k, v in step_info.items() if k != "success"},
+    }
     return observations, np.asarray(actions, dtype=np.float64).reshape(-1, 7), success, info

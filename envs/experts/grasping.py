@@ -2,6 +2,7 @@
 its body, by a narrow part, by a handle, or pinching a rim) and the one with the best room
 around the gripper.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,16 +13,16 @@ import numpy as np
 from envs.experts.motion import Hand
 from envs.experts.scene import FINGER_BELOW_EEF, GRIPPER_MAX_WIDTH, Scene, wrap_half_turn
 
-
 # ----------------------------------------------------------------------------------------------
 # grasp planning
 # ----------------------------------------------------------------------------------------------
 
+
 @dataclass
 class Grasp:
-    point: np.ndarray     # eef position at the grasp (world)
-    yaw: float            # gripper yaw
-    approach_z: float     # eef height to come down from
+    point: np.ndarray  # eef position at the grasp (world)
+    yaw: float  # gripper yaw
+    approach_z: float  # eef height to come down from
     width: float | None = None  # finger opening to come down with (None: fully open)
 
 
@@ -29,8 +30,8 @@ class Grasp:
 # half-extents of the fingers and of the hand, and where they start above the eef site.
 FINGERS_HALF = (0.066, 0.013)
 FINGER_THICKNESS = 0.028  # from a finger pad's face to the finger's outer side
-FINGER_HEIGHT = 0.045     # fingers reach this far above the eef site
-RIM_PRESHAPE = 0.03       # finger opening for rim grasps: the wall plus room for error
+FINGER_HEIGHT = 0.045  # fingers reach this far above the eef site
+RIM_PRESHAPE = 0.03  # finger opening for rim grasps: the wall plus room for error
 # The Panda's elbow straightens (joint 4 at its limit, a singularity OSC cannot leave) when the
 # wrist is ~0.76 m from the shoulder; grasps beyond COMFORT_REACH pay REACH_PENALTY per metre.
 COMFORT_REACH = 0.68
@@ -49,8 +50,7 @@ def extent(v: np.ndarray, u: np.ndarray) -> tuple[float, float]:
     return float(p.min()), float(p.max())
 
 
-def grasp_clearance(point: np.ndarray, yaw: float, obstacles: list[np.ndarray],
-                    width: float | None = None) -> float:
+def grasp_clearance(point: np.ndarray, yaw: float, obstacles: list[np.ndarray], width: float | None = None) -> float:
     """Smallest horizontal gap between the gripper coming straight down onto `point` (fingers,
     open or pre-shaped to `width`, and hand as boxes, each from its lower edge up) and any
     obstacle point it could hit."""
@@ -69,10 +69,16 @@ def grasp_clearance(point: np.ndarray, yaw: float, obstacles: list[np.ndarray],
     return best
 
 
-def grasp_candidates(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None = None,
-                     height_frac: float = 0.6,
-                     top_margin: float = 0.025, rim_depths: tuple[float, ...] = (0.022, 0.016, 0.011),
-                     rim_inset: float = 0.012) -> list[tuple[Grasp, float]]:
+def grasp_candidates(
+    s: Scene,
+    obj: str,
+    hand: Hand,
+    toward: np.ndarray | None = None,
+    height_frac: float = 0.6,
+    top_margin: float = 0.025,
+    rim_depths: tuple[float, ...] = (0.022, 0.016, 0.011),
+    rim_inset: float = 0.012,
+) -> list[tuple[Grasp, float]]:
     """(grasp, penalty) pairs. Objects narrow enough in some direction are grasped through the
     body, fingers across it at any yaw that fits, shifted along the other axis if that gives room;
     wider ones (bowls, plates) by pinching the rim, fingers radial."""
@@ -146,8 +152,12 @@ def grasp_candidates(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None =
             # the wall's mid-line r(z) (a least-squares line through its vertices on this side)
             # at the finger pads' height: the fingers close on both faces of the wall at once
             radius = fit[0] * (z + 0.0035) + fit[1] if fit is not None else rs.max() - rim_inset
-            out.append((Grasp(np.array([*(c + u * radius), z]), yaw, hi[2] + 0.06, width=RIM_PRESHAPE),
-                        pen + 1.0 * (rim_depths[0] - depth)))
+            out.append(
+                (
+                    Grasp(np.array([*(c + u * radius), z]), yaw, hi[2] + 0.06, width=RIM_PRESHAPE),
+                    pen + 1.0 * (rim_depths[0] - depth),
+                )
+            )
     return out
 
 
@@ -186,8 +196,7 @@ def handle_grasps(pts: np.ndarray, hand: Hand) -> list[tuple[Grasp, float]]:
     return out
 
 
-def grasp_for(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None = None,
-              enough_room: float = 0.025) -> Grasp:
+def grasp_for(s: Scene, obj: str, hand: Hand, toward: np.ndarray | None = None, enough_room: float = 0.025) -> Grasp:
     """The candidate grasp with the best room around the gripper (capped: beyond `enough_room`
     the penalties decide)."""
     obstacles = [s.surface_points(o) for o in s.object_names() if o != obj]
@@ -205,5 +214,8 @@ def graspable(s: Scene, obj: str, hand: Hand) -> bool:
     v = s.vertices(obj)
     if np.ptp(v[:, 2]) > 0.03:
         return True
-    return any(extent(v, closing_axis(math.pi * k / 12))[1] - extent(v, closing_axis(math.pi * k / 12))[0]
-               < GRIPPER_MAX_WIDTH - 0.01 for k in range(12))
+    return any(
+        extent(v, closing_axis(math.pi * k / 12))[1] - extent(v, closing_axis(math.pi * k / 12))[0]
+        < GRIPPER_MAX_WIDTH - 0.01
+        for k in range(12)
+    )

@@ -6,6 +6,7 @@ Primitives are generators: they `yield` one action per env step and `return` an 
 program reads top to bottom (`ok = yield from pick(s, obj)`) and each phase carries its own timeout:
 a failing episode ends instead of spinning to the horizon.
 """
+
 from __future__ import annotations
 
 import math
@@ -14,16 +15,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from envs.experts.scene import (GRIP_OPEN, GRIPPER_COMMAND_STEP, GRIPPER_FULL_OPENING, GRIPPER_MAX_WIDTH,
-                                POS_SCALE, R_DOWN, ROT_SCALE, Action, Program, Scene, rot_error, rotz)
-
+from envs.experts.scene import (
+    GRIP_OPEN,
+    GRIPPER_COMMAND_STEP,
+    GRIPPER_FULL_OPENING,
+    GRIPPER_MAX_WIDTH,
+    POS_SCALE,
+    R_DOWN,
+    ROT_SCALE,
+    Action,
+    Program,
+    Scene,
+    rot_error,
+    rotz,
+)
 
 # ----------------------------------------------------------------------------------------------
 # servo: one action towards a pose
 # ----------------------------------------------------------------------------------------------
 
-def servo(s: Scene, target: np.ndarray, orientation: float | np.ndarray, grip: float,
-          vmax: float = 1.0, gain: float = 1.0) -> Action:
+
+def servo(
+    s: Scene, target: np.ndarray, orientation: float | np.ndarray, grip: float, vmax: float = 1.0, gain: float = 1.0
+) -> Action:
     """P-control towards a target position and orientation (a downward gripper's yaw, or a
     rotation matrix), speed-limited to vmax."""
     d = (np.asarray(target, dtype=float) - s.eef()) / POS_SCALE * gain
@@ -39,10 +53,12 @@ def servo(s: Scene, target: np.ndarray, orientation: float | np.ndarray, grip: f
 # primitives
 # ----------------------------------------------------------------------------------------------
 
+
 @dataclass
 class Hand:
     """What the gripper is doing between primitives: its yaw and gripper command, or a finger
     opening to hold (`width`, m: a pre-shape for tight spots)."""
+
     yaw: float = 0.0
     grip: float = GRIP_OPEN
     width: float | None = None
@@ -64,9 +80,16 @@ class Hand:
         return 0.0 if abs(diff) <= GRIPPER_COMMAND_STEP / 2 else math.copysign(1.0, diff)
 
 
-def move_to(s: Scene, hand: Hand, target: Callable[[], np.ndarray] | np.ndarray, tol: float = 0.008,
-            timeout: int = 80, vmax: float = 1.0, rot_tol: float = 0.08,
-            settle: float | None = None) -> Program:
+def move_to(
+    s: Scene,
+    hand: Hand,
+    target: Callable[[], np.ndarray] | np.ndarray,
+    tol: float = 0.008,
+    timeout: int = 80,
+    vmax: float = 1.0,
+    rot_tol: float = 0.08,
+    settle: float | None = None,
+) -> Program:
     """Go to a position (fixed, or re-read every step) keeping the hand's yaw and grip; with
     `settle`, also wait until the hand moves less than that per step (no overshoot carried on)."""
     last = s.eef()
@@ -99,8 +122,16 @@ def guarded(prog: Program, guard: Callable[[], bool]) -> Program:
         yield action
 
 
-def descend(s: Scene, hand: Hand, xy: Callable[[], np.ndarray], z: float, timeout: int = 60,
-            vmax: float = 0.5, stall_steps: int = 4, stall_dz: float = 0.0015) -> Program:
+def descend(
+    s: Scene,
+    hand: Hand,
+    xy: Callable[[], np.ndarray],
+    z: float,
+    timeout: int = 60,
+    vmax: float = 0.5,
+    stall_steps: int = 4,
+    stall_dz: float = 0.0015,
+) -> Program:
     """Go down to height z above xy; stop early once the hand stalls (fingers on something)."""
     hist: list[float] = []
     for _ in range(timeout):
@@ -114,8 +145,9 @@ def descend(s: Scene, hand: Hand, xy: Callable[[], np.ndarray], z: float, timeou
     return "timeout"
 
 
-def actuate_gripper(s: Scene, hand: Hand, grip: float, hold: np.ndarray | None = None,
-                    min_steps: int = 4, timeout: int = 25) -> Program:
+def actuate_gripper(
+    s: Scene, hand: Hand, grip: float, hold: np.ndarray | None = None, min_steps: int = 4, timeout: int = 25
+) -> Program:
     """Close or open the gripper in place; done once the fingers stop moving (stall detector)."""
     hand.grip, hand.width = grip, None
     hold = s.eef() if hold is None else hold
@@ -132,8 +164,15 @@ def actuate_gripper(s: Scene, hand: Hand, grip: float, hold: np.ndarray | None =
     return s.finger_width()
 
 
-def follow(s: Scene, hand: Hand, path: np.ndarray, lookahead: float = 0.05, tol: float = 0.01,
-           timeout: int = 200, vmax: float = 1.0) -> Program:
+def follow(
+    s: Scene,
+    hand: Hand,
+    path: np.ndarray,
+    lookahead: float = 0.05,
+    tol: float = 0.01,
+    timeout: int = 200,
+    vmax: float = 1.0,
+) -> Program:
     """Pure pursuit along a polyline: aim `lookahead` metres ahead of the closest point reached."""
     seg = np.diff(path, axis=0)
     seg_len = np.linalg.norm(seg, axis=1)

@@ -1,6 +1,7 @@
 """Goal predicates -> programs: where an On/In target puts an object, pick-and-place (or a push,
 for what cannot be grasped), and the ordered plan and program for a task's BDDL goal.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -12,10 +13,10 @@ from envs.experts.motion import Hand
 from envs.experts.scene import Program, Scene, wrap_half_turn, yaw_of
 from envs.experts.skills import operate_drawer, pick, place, push, turn_knob
 
-
 # ----------------------------------------------------------------------------------------------
 # goal predicates -> programs
 # ----------------------------------------------------------------------------------------------
+
 
 def site_owner(s: Scene, site: str) -> str | None:
     """The object a region site belongs to (`basket_1_contain_region` -> `basket_1`)."""
@@ -23,13 +24,14 @@ def site_owner(s: Scene, site: str) -> str | None:
     return max(owners, key=len) if owners else None
 
 
-def free_spot(s: Scene, site: str, obj: str, owner: str | None, margin: float = 0.015,
-              enough: float = 0.01) -> np.ndarray:
+def free_spot(
+    s: Scene, site: str, obj: str, owner: str | None, margin: float = 0.015, enough: float = 0.01
+) -> np.ndarray:
     """Where in a region site (its own frame, xy) `obj` fits clear of what already stands there:
     the center when that has `enough` room, else the roomiest point (a second moka pot beside
     the first on the stove)."""
     pos, _, mat = s.site(site)
-    half = np.abs(np.asarray(getattr(s.raw.object_sites_dict[site], "size"), dtype=float))
+    half = np.abs(np.asarray(s.raw.object_sites_dict[site].size, dtype=float))
     v = s.vertices(obj)
     radius = float(np.max(np.linalg.norm(v[:, :2] - s.pos(obj)[:2], axis=1)))
     others = [s.surface_points(o) for o in s.object_names() if o not in (obj, owner)]
@@ -44,13 +46,17 @@ def free_spot(s: Scene, site: str, obj: str, owner: str | None, margin: float = 
 
     if room(np.zeros(2)) >= enough:
         return np.zeros(2)
-    grid = [np.array([x, y]) for x in np.arange(-half[0] + margin, half[0] - margin + 1e-9, 0.01)
-            for y in np.arange(-half[1] + margin, half[1] - margin + 1e-9, 0.01)]
+    grid = [
+        np.array([x, y])
+        for x in np.arange(-half[0] + margin, half[0] - margin + 1e-9, 0.01)
+        for y in np.arange(-half[1] + margin, half[1] - margin + 1e-9, 0.01)
+    ]
     return max(grid, key=lambda p: min(room(p), enough) - 0.1 * np.linalg.norm(p)) if grid else np.zeros(2)
 
 
-def place_target(s: Scene, target: str, obj: str | None = None,
-                 kind: str = "in") -> tuple[Callable[[], np.ndarray], float, tuple[str, ...]]:
+def place_target(
+    s: Scene, target: str, obj: str | None = None, kind: str = "in"
+) -> tuple[Callable[[], np.ndarray], float, tuple[str, ...]]:
     """Where to put `obj` so that On/In(target) holds: the xy to aim at (re-read every step),
     the height to release the object's bottom at (just above the surface under that xy), and the
     objects that stop counting as obstacles. On a region, it goes where it has room."""
@@ -58,12 +64,16 @@ def place_target(s: Scene, target: str, obj: str | None = None,
         owner, xy = target, (lambda: s.pos(target)[:2])
     else:
         owner = site_owner(s, target)
-        local = (free_spot(s, target, obj, owner) if kind == "on" and obj is not None
-                 and target in s.raw.object_sites_dict else np.zeros(2))
+        local = (
+            free_spot(s, target, obj, owner)
+            if kind == "on" and obj is not None and target in s.raw.object_sites_dict
+            else np.zeros(2)
+        )
 
         def xy() -> np.ndarray:
             pos, _, mat = s.site(target)
             return (pos + mat @ np.array([local[0], local[1], 0.0]))[:2]
+
     if owner is None:
         pos, half, _ = s.site(target)
         return xy, pos[2] - half[2] + 0.01, ()
@@ -73,8 +83,7 @@ def place_target(s: Scene, target: str, obj: str | None = None,
     return xy, surface + 0.01, (owner,)
 
 
-def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, kind: str = "in",
-                   attempts: int = 2) -> Program:
+def pick_and_place(s: Scene, hand: Hand, obj: str, target: str, kind: str = "in", attempts: int = 2) -> Program:
     """Pick obj and put it on/in target (or push it there, when it is flat and too wide to
     grasp); a drop on the way starts over (up to `attempts`)."""
     if not graspable(s, obj, hand):

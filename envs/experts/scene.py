@@ -7,6 +7,7 @@ Actions are LIBERO's 7-D OSC_POSE deltas at 20 Hz: a position delta in [-1, 1]^3
 controller), an axis-angle rotation delta in [-1, 1]^3 (x 0.5 rad, world frame) and the gripper
 (-1 open, +1 close).
 """
+
 from __future__ import annotations
 
 import math
@@ -17,14 +18,14 @@ import mujoco
 import numpy as np
 
 GRIP_OPEN, GRIP_CLOSE = -1.0, 1.0
-POS_SCALE = 0.05   # m per unit of position action (LIBERO's OSC_POSE output_max)
-ROT_SCALE = 0.5    # rad per unit of rotation action
+POS_SCALE = 0.05  # m per unit of position action (LIBERO's OSC_POSE output_max)
+ROT_SCALE = 0.5  # rad per unit of rotation action
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # gripper pointing down, fingers closing along world y
 FINGER_BELOW_EEF = 0.010  # m: fingertips reach this far below the eef site (Panda, pointing down)
 GRIPPER_MAX_WIDTH = 0.075  # m between the finger pads when fully open
 GRIPPER_FULL_OPENING = 0.08  # m: finger joint travel, both fingers (the command's range)
 GRIPPER_COMMAND_STEP = 0.25  # change of the gripper command per step (0.01 x 25 substeps)
-CLEARANCE = 0.03   # m kept between a carried object and anything it passes over
+CLEARANCE = 0.03  # m kept between a carried object and anything it passes over
 
 Action = np.ndarray
 Program = Generator[Action, None, Any]
@@ -33,6 +34,7 @@ Program = Generator[Action, None, Any]
 # ----------------------------------------------------------------------------------------------
 # geometry
 # ----------------------------------------------------------------------------------------------
+
 
 def rotz(yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
@@ -150,8 +152,9 @@ class Scene:
 
     def vertices(self, name: str) -> np.ndarray:
         """World-frame vertices (mesh vertices, primitive corners) of the object's collision geoms."""
-        parts = [v @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g]
-                 for g, v in self._collision_geoms(name)]
+        parts = [
+            v @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g] for g, v in self._collision_geoms(name)
+        ]
         return np.concatenate(parts) if parts else self.pos(name)[None]
 
     def surface_points(self, name: str) -> np.ndarray:
@@ -159,10 +162,8 @@ class Scene:
         an obstacle is made of for clearance checks (a big box's 8 corners alone would let a
         footprint sit inside it)."""
         if name not in self._surfaces:
-            self._surfaces[name] = [(g, _box_surface_grid(v.min(0), v.max(0)))
-                                    for g, v in self._collision_geoms(name)]
-        parts = [p @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g]
-                 for g, p in self._surfaces[name]]
+            self._surfaces[name] = [(g, _box_surface_grid(v.min(0), v.max(0))) for g, v in self._collision_geoms(name)]
+        parts = [p @ self.data.geom_xmat[g].reshape(3, 3).T + self.data.geom_xpos[g] for g, p in self._surfaces[name]]
         return np.concatenate(parts) if parts else self.pos(name)[None]
 
     def aabb(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -189,7 +190,7 @@ def _is_descendant(m, body: int, root: int) -> bool:
 
 
 def _box_surface_grid(lo: np.ndarray, hi: np.ndarray, spacing: float = 0.01) -> np.ndarray:
-    axes = [np.linspace(l, h, max(2, int(np.ceil((h - l) / spacing)) + 1)) for l, h in zip(lo, hi)]
+    axes = [np.linspace(l, h, max(2, int(np.ceil((h - l) / spacing)) + 1)) for l, h in zip(lo, hi)]  # noqa: E741
     faces = []
     for k in range(3):
         i, j = [a for a in range(3) if a != k]
@@ -206,7 +207,7 @@ def _geom_local_vertices(m, g: int) -> np.ndarray | None:
     if t == mujoco.mjtGeom.mjGEOM_MESH:
         mid = m.geom_dataid[g]
         a, n = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
-        return np.asarray(m.mesh_vert[a:a + n], dtype=float)
+        return np.asarray(m.mesh_vert[a : a + n], dtype=float)
     if t == mujoco.mjtGeom.mjGEOM_BOX:
         half = s
     elif t == mujoco.mjtGeom.mjGEOM_SPHERE:

@@ -1,6 +1,7 @@
 """Skills: programs over one object, composed from the primitives: pick (sliding the object out
 from under an overhang first), place, push, turn a knob, open or close a drawer.
 """
+
 from __future__ import annotations
 
 import math
@@ -11,16 +12,25 @@ import numpy as np
 from envs.experts.clearance import Footprint, clear_path, obstacle_top
 from envs.experts.grasping import HAND_ABOVE_EEF, HAND_HALF, Grasp, closing_axis, extent, grasp_for
 from envs.experts.motion import ABORTED, Hand, actuate_gripper, descend, follow, guarded, move_to, servo
-from envs.experts.scene import (CLEARANCE, FINGER_BELOW_EEF, GRIP_CLOSE, GRIP_OPEN, Program, Scene, rot_error,
-                                wrap_half_turn)
-
+from envs.experts.scene import (
+    CLEARANCE,
+    FINGER_BELOW_EEF,
+    GRIP_CLOSE,
+    GRIP_OPEN,
+    Program,
+    Scene,
+    rot_error,
+    wrap_half_turn,
+)
 
 # ----------------------------------------------------------------------------------------------
 # skills
 # ----------------------------------------------------------------------------------------------
 
-def pick(s: Scene, hand: Hand, obj: str, toward: np.ndarray | None = None,
-         grasp: Grasp | None = None, retries: int = 1) -> Program:
+
+def pick(
+    s: Scene, hand: Hand, obj: str, toward: np.ndarray | None = None, grasp: Grasp | None = None, retries: int = 1
+) -> Program:
     """Approach above the object, descend, grasp, lift; True when the object came up with the hand.
     `toward`: where it will be carried (xy), which a rim grasp takes into account."""
     for _ in range(retries + 1):
@@ -38,9 +48,11 @@ def pick(s: Scene, hand: Hand, obj: str, toward: np.ndarray | None = None,
             yield from move_to(s, hand, np.array([*e[:2], pre_z]), tol=0.02, timeout=40)
         hand.grip, hand.width = GRIP_OPEN, g.width
         yield from move_to(s, hand, np.array([*g.point[:2], pre_z]), tol=0.006, timeout=100, settle=0.002)
-        s.note(f"pick {obj}: grasp {np.round(g.point, 3).tolist()} yaw {g.yaw:.2f}, object at "
-               f"{np.round(s.pos(obj), 3).tolist()}")
-        r = yield from descend(s, hand, lambda: g.point, g.point[2], timeout=60)
+        s.note(
+            f"pick {obj}: grasp {np.round(g.point, 3).tolist()} yaw {g.yaw:.2f}, object at "
+            f"{np.round(s.pos(obj), 3).tolist()}"
+        )
+        r = yield from descend(s, hand, lambda: g.point, g.point[2], timeout=60)  # noqa: B023 (runs in this pass)
         width = yield from actuate_gripper(s, hand, GRIP_CLOSE)
         yield from slide_clear(s, hand, obj)
         z0_obj, z0_eef = s.pos(obj)[2], s.eef()[2]
@@ -80,15 +92,23 @@ def slide_clear(s: Scene, hand: Hand, obj: str, max_shift: float = 0.05) -> Prog
     shift, d = best
     e = s.eef()
     s.note(f"slide {obj} by {shift:.3f} m towards {np.round(d, 2).tolist()} (overhang)")
-    yield from move_to(s, hand, np.array([*(e[:2] + d * (shift + 0.005)), e[2] + 0.003]), tol=0.004,
-                       timeout=40, vmax=0.3)
+    yield from move_to(
+        s, hand, np.array([*(e[:2] + d * (shift + 0.005)), e[2] + 0.003]), tol=0.004, timeout=40, vmax=0.3
+    )
     return True
 
 
-def place(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], release_bottom_z: float,
-          exclude: tuple[str, ...] = ()) -> Program:
+def place(
+    s: Scene,
+    hand: Hand,
+    obj: str,
+    target_xy: Callable[[], np.ndarray],
+    release_bottom_z: float,
+    exclude: tuple[str, ...] = (),
+) -> Program:
     """Carry the held object over target_xy (the object's own position, not the hand's), lower it
     until its bottom is at release_bottom_z or it touches down, open, and back off upwards."""
+
     def offset() -> np.ndarray:
         return s.eef() - s.pos(obj)
 
@@ -99,8 +119,10 @@ def place(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], r
     off = offset()
     v = s.vertices(obj)
     radius = float(np.max(np.linalg.norm(v[:, :2] - s.pos(obj)[:2], axis=1))) + 0.01
-    footprints = [Footprint(bottom=-gap, radius=radius, offset=-off[:2]),
-                  Footprint(bottom=HAND_ABOVE_EEF, half=HAND_HALF)]
+    footprints = [
+        Footprint(bottom=-gap, radius=radius, offset=-off[:2]),
+        Footprint(bottom=HAND_ABOVE_EEF, half=HAND_HALF),
+    ]
     goal = np.array([*(target_xy()[:2] + off[:2]), release_bottom_z + gap + 0.03])
     path = clear_path(s, s.eef(), goal, hand.yaw, footprints, exclude=(obj,))
 
@@ -111,27 +133,34 @@ def place(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], r
     r = yield from guarded(follow(s, hand, path, timeout=200, vmax=0.8), holding)
     # A rim-held object can swing in the grasp on the way: aim the object, not the hand.
     if r is not ABORTED:
-        r = yield from guarded(move_to(s, hand, lambda: np.array([*(target_xy()[:2] + offset()[:2]), goal[2]]),
-                                       tol=0.008, timeout=40, vmax=0.5), holding)
+        r = yield from guarded(
+            move_to(
+                s, hand, lambda: np.array([*(target_xy()[:2] + offset()[:2]), goal[2]]), tol=0.008, timeout=40, vmax=0.5
+            ),
+            holding,
+        )
     if r is not ABORTED:
-        r = yield from guarded(descend(s, hand, lambda: target_xy()[:2] + offset()[:2],
-                                       release_bottom_z + gap, timeout=60, vmax=0.4), holding)
+        r = yield from guarded(
+            descend(s, hand, lambda: target_xy()[:2] + offset()[:2], release_bottom_z + gap, timeout=60, vmax=0.4),
+            holding,
+        )
     if r is ABORTED:
         s.note(f"place {obj}: dropped on the way (offset moved by {np.round(offset() - off, 3).tolist()})")
         yield from actuate_gripper(s, hand, GRIP_OPEN)
         return False
-    s.note(f"place {obj}: released at {np.round(s.pos(obj), 3).tolist()}, target "
-           f"{np.round(target_xy(), 3).tolist()}")
+    s.note(f"place {obj}: released at {np.round(s.pos(obj), 3).tolist()}, target {np.round(target_xy(), 3).tolist()}")
     yield from actuate_gripper(s, hand, GRIP_OPEN)
     e = s.eef()
     yield from move_to(s, hand, np.array([*e[:2], e[2] + 0.06]), tol=0.015, timeout=25)
     return True
 
 
-def push(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], tol: float = 0.012,
-         timeout: int = 250) -> Program:
+def push(
+    s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], tol: float = 0.012, timeout: int = 250
+) -> Program:
     """Slide an object over the table to target_xy with the closed fingers, fingertips just above
     the surface, re-aiming behind the object every step."""
+
     def aim() -> tuple[np.ndarray, np.ndarray, float]:
         c = s.pos(obj)[:2]
         err = target_xy() - c
@@ -157,16 +186,16 @@ def push(s: Scene, hand: Hand, obj: str, target_xy: Callable[[], np.ndarray], to
         if np.linalg.norm(target_xy() - c) < tol:
             ok = True
             break
-        yield servo(s, np.array([*(c - u * (back + 0.005) + u * 0.03), z]), hand.orientation(),
-                    hand.command(s), vmax=0.5)
+        yield servo(
+            s, np.array([*(c - u * (back + 0.005) + u * 0.03), z]), hand.orientation(), hand.command(s), vmax=0.5
+        )
     s.note(f"push {obj}: ended at {np.round(s.pos(obj)[:2], 3).tolist()}, ok={ok}")
     e = s.eef()
     yield from move_to(s, hand, np.array([*(e[:2] - u * 0.02), e[2] + 0.05]), tol=0.015, timeout=25)
     return ok
 
 
-def turn_knob(s: Scene, hand: Hand, obj: str, on: bool = True, angle: float = 1.0,
-              timeout: int = 60) -> Program:
+def turn_knob(s: Scene, hand: Hand, obj: str, on: bool = True, angle: float = 1.0, timeout: int = 60) -> Program:
     """TurnOn/TurnOff: close the fingers around the knob's grip and turn the wrist about the
     knob's hinge until LIBERO's check holds."""
     joint, body = s.joint(obj)
@@ -179,13 +208,20 @@ def turn_knob(s: Scene, hand: Hand, obj: str, on: bool = True, angle: float = 1.
     grip = v[v[:, 2] > top - 0.015]
     center = s.data.xpos[body][:2].copy()
     # fingers across the grip's narrow side
-    best = min((extent(grip, closing_axis(math.pi * k / 12))[1] - extent(grip, closing_axis(math.pi * k / 12))[0],
-                wrap_half_turn(math.pi * k / 12, hand.yaw)) for k in range(12))
+    best = min(
+        (
+            extent(grip, closing_axis(math.pi * k / 12))[1] - extent(grip, closing_axis(math.pi * k / 12))[0],
+            wrap_half_turn(math.pi * k / 12, hand.yaw),
+        )
+        for k in range(12)
+    )
     hand.yaw = best[1]
     hand.grip, hand.width = GRIP_OPEN, None
     point = np.array([*center, top - 0.012])
-    s.note(f"knob {obj}: grip {np.round(point, 3).tolist()} yaw {hand.yaw:.2f}, {joint}="
-           f"{s.sim.data.get_joint_qpos(joint):.2f}")
+    s.note(
+        f"knob {obj}: grip {np.round(point, 3).tolist()} yaw {hand.yaw:.2f}, {joint}="
+        f"{s.sim.data.get_joint_qpos(joint):.2f}"
+    )
     e = s.eef()
     pre = np.array([*center, max(top + 0.06, e[2] if np.linalg.norm(e[:2] - center) < 0.05 else top + 0.06)])
     yield from move_to(s, hand, np.array([*e[:2], max(e[2], pre[2])]), tol=0.02, timeout=30)
@@ -210,8 +246,7 @@ def turn_knob(s: Scene, hand: Hand, obj: str, on: bool = True, angle: float = 1.
     return ok or done()
 
 
-def operate_drawer(s: Scene, hand: Hand, region: str, opening: bool = True,
-                   timeout: int = 120) -> Program:
+def operate_drawer(s: Scene, hand: Hand, region: str, opening: bool = True, timeout: int = 120) -> Program:
     """Open (or close) a sliding drawer by its handle: the gripper horizontal, pointing into the
     drawer with the fingers closing vertically on the handle's bar, pulls (or, closed, pushes)
     along the slide until LIBERO's Open/Close check holds."""
@@ -227,8 +262,11 @@ def operate_drawer(s: Scene, hand: Hand, region: str, opening: bool = True,
     front = np.sign(q_open - q_close) * np.array([axis[0], axis[1], 0.0])
     front /= np.linalg.norm(front)
     # the handle: the drawer's geom farthest out front
-    geoms = [g for g in range(s.model.ngeom) if s.model.geom_bodyid[g] == body
-             and (s.model.geom_contype[g] or s.model.geom_conaffinity[g])]
+    geoms = [
+        g
+        for g in range(s.model.ngeom)
+        if s.model.geom_bodyid[g] == body and (s.model.geom_contype[g] or s.model.geom_conaffinity[g])
+    ]
     handle = max(geoms, key=lambda g: s.data.geom_xpos[g] @ front)
     grip_at = s.data.geom_xpos[handle].copy()
     z_e = -front
@@ -241,8 +279,10 @@ def operate_drawer(s: Scene, hand: Hand, region: str, opening: bool = True,
     hand.rot = min(rots, key=lambda r: np.linalg.norm(rot_error(r, s.eef_rot())))
     q0 = s.sim.data.get_joint_qpos(joint)
     travel = abs((q_open if opening else q_close) - q0) + 0.02
-    s.note(f"drawer {region}: {'open' if opening else 'close'} {joint}={q0:.3f}, handle at "
-           f"{np.round(grip_at, 3).tolist()}, front {np.round(front, 2).tolist()}")
+    s.note(
+        f"drawer {region}: {'open' if opening else 'close'} {joint}={q0:.3f}, handle at "
+        f"{np.round(grip_at, 3).tolist()}, front {np.round(front, 2).tolist()}"
+    )
     pre = grip_at + front * 0.10
     e = s.eef()
     yield from move_to(s, hand, np.array([*pre[:2], max(e[2], pre[2] + 0.05)]), tol=0.02, timeout=80)

@@ -1,5 +1,6 @@
 """The paper's orderings among sweep rows (and Table I's SEIL > baseline), checked per suite and
 shots over the seeds both sides finished."""
+
 from __future__ import annotations
 
 from .runs import Run, Sweep
@@ -24,8 +25,11 @@ ORDERINGS = (
 
 
 def _by_seed(runs: list[Run], round_: int | str) -> dict[int, float]:
-    return {r.seed: v for r in runs if r.summary is not None
-            and (v := run_sr(r.summary, "official", "base", round_)) is not None}
+    return {
+        r.seed: v
+        for r in runs
+        if r.summary is not None and (v := run_sr(r.summary, "official", "base", round_)) is not None
+    }
 
 
 def orderings(sweep: Sweep) -> list[dict]:
@@ -37,10 +41,18 @@ def orderings(sweep: Sweep) -> list[dict]:
         claims = []
         t1 = table1_row(sweep)
         if t1 in rows:
-            claims.append(("SEIL > baseline" + (f" (row `{t1}`)" if len(rows) > 1 else ""),
-                           _by_seed(rows[t1], LAST), _by_seed(rows[t1], 0)))
-        claims += [(claim, _by_seed(rows[better], LAST), _by_seed(rows[worse], LAST))
-                   for claim, better, worse in ORDERINGS if better in rows and worse in rows]
+            claims.append(
+                (
+                    "SEIL > baseline" + (f" (row `{t1}`)" if len(rows) > 1 else ""),
+                    _by_seed(rows[t1], LAST),
+                    _by_seed(rows[t1], 0),
+                )
+            )
+        claims += [
+            (claim, _by_seed(rows[better], LAST), _by_seed(rows[worse], LAST))
+            for claim, better, worse in ORDERINGS
+            if better in rows and worse in rows
+        ]
         for claim, better, worse in claims:
             seeds = sorted(better.keys() & worse.keys())
             if not seeds:
@@ -49,8 +61,18 @@ def orderings(sweep: Sweep) -> list[dict]:
             w = Stat(tuple(worse[s] for s in seeds))
             diffs = [round(better[s] - worse[s], 6) for s in seeds]
             gap = round(b.mean - w.mean, 6)
-            out.append({"claim": claim, "suite": suite, "shots": shots, "seeds": seeds, "better": b, "worse": w,
-                        "higher": sum(d > 0 for d in diffs), "equal": sum(d == 0 for d in diffs),
-                        "lower": sum(d < 0 for d in diffs),
-                        "verdict": "agrees" if gap > 0 else "tie" if gap == 0 else "disagrees"})
+            out.append(
+                {
+                    "claim": claim,
+                    "suite": suite,
+                    "shots": shots,
+                    "seeds": seeds,
+                    "better": b,
+                    "worse": w,
+                    "higher": sum(d > 0 for d in diffs),
+                    "equal": sum(d == 0 for d in diffs),
+                    "lower": sum(d < 0 for d in diffs),
+                    "verdict": "agrees" if gap > 0 else "tie" if gap == 0 else "disagrees",
+                }
+            )
     return out

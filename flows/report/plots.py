@@ -1,5 +1,6 @@
 """SR per round plots like the paper's Figure 3: one run's (`plot`, sr.png) and a sweep's, one per
 (suite, shots, row) (`write_plots`)."""
+
 from __future__ import annotations
 
 import statistics
@@ -22,16 +23,22 @@ def plot_sr(summaries: list[dict], title: str, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=120)
     for model, colour, label in (("base", "tab:red", "Base"), ("ema", "tab:blue", "EMA")):
         for view, style in (("official", "-"), ("perturbed", "--")):
-            points = [(k, [100 * v for s in summaries if (v := run_sr(s, view, model, k)) is not None])
-                      for k in rounds]
+            points = [(k, [100 * v for s in summaries if (v := run_sr(s, view, model, k)) is not None]) for k in rounds]
             points = [(k, vs) for k, vs in points if vs]
             if not points:
                 continue
             xs = [k for k, _ in points]
-            ax.plot(xs, [statistics.fmean(vs) for _, vs in points], marker="o", linestyle=style, color=colour,
-                    label=label + ("" if view == "official" else " (perturbed)"))
-            ax.fill_between(xs, [min(vs) for _, vs in points], [max(vs) for _, vs in points],
-                            color=colour, alpha=0.15, linewidth=0)
+            ax.plot(
+                xs,
+                [statistics.fmean(vs) for _, vs in points],
+                marker="o",
+                linestyle=style,
+                color=colour,
+                label=label + ("" if view == "official" else " (perturbed)"),
+            )
+            ax.fill_between(
+                xs, [min(vs) for _, vs in points], [max(vs) for _, vs in points], color=colour, alpha=0.15, linewidth=0
+            )
     ax.set_xlabel("round")
     ax.set_ylabel("success rate (%)")
     ax.set_xticks(rounds)
@@ -57,5 +64,8 @@ def write_plots(sweep: Sweep, out: Path) -> None:
         summaries = [r.summary for r in runs if r.summary is not None]
         if summaries:
             n = len(summaries)
-            plot_sr(summaries, f"{suite}, {shots}-shot, {row} ({n} seed{'s' if n > 1 else ''})",
-                    out / plot_name(suite, shots, row))
+            plot_sr(
+                summaries,
+                f"{suite}, {shots}-shot, {row} ({n} seed{'s' if n > 1 else ''})",
+                out / plot_name(suite, shots, row),
+            )

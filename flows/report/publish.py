@@ -1,5 +1,6 @@
 """What a run leaves when it ends (`publish`, called by flows/evolve.py): summary.json, report.md,
 sr.png and Prefect artifacts."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -31,7 +32,13 @@ def publish(summary: dict[str, Any], run_dir: Path) -> None:
     from prefect.artifacts import create_markdown_artifact, create_table_artifact
 
     key = "".join(c if c.isalnum() else "-" for c in summary["name"].lower())
-    create_table_artifact(success_table(summary), key=f"{key}-success-rates",
-                          description=f"SEIL run {summary['name']}: success rate per round (%)")
-    create_markdown_artifact(markdown(summary) + f"\n\nPlot: `{run_dir / 'sr.png'}`", key=f"{key}-report",
-                             description=f"SEIL run {summary['name']}: rounds, stage times")
+    create_table_artifact(
+        success_table(summary),
+        key=f"{key}-success-rates",
+        description=f"SEIL run {summary['name']}: success rate per round (%)",
+    )
+    create_markdown_artifact(
+        markdown(summary) + f"\n\nPlot: `{run_dir / 'sr.png'}`",
+        key=f"{key}-report",
+        description=f"SEIL run {summary['name']}: rounds, stage times",
+    )

@@ -1,11 +1,12 @@
 """Writing the report (`report`): report.md (Table I, the ablation, the orderings, per round,
 time per stage, missing runs), the CSVs with the same numbers, and the plots."""
+
 from __future__ import annotations
 
 import csv
 import statistics
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from .orderings import orderings
 from .plots import plot_name, write_plots
@@ -15,8 +16,12 @@ from .tables import Stat, _pct, _unique, by_round, groups, settings, stage_stats
 
 
 def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
-            *("| " + " | ".join(row) + " |" for row in rows), ""]
+    return [
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(row) + " |" for row in rows),
+        "",
+    ]
 
 
 def _round_label(k: int | str) -> str:
@@ -30,10 +35,14 @@ def table1_markdown(sweep: Sweep, cells: dict) -> list[str]:
     for model in MODELS:
         for view in _unique(k[3] for k in cells):
             lines += [f"### {VIEW_TITLES[view]}, {MODEL_TITLES[model]}", ""]
-            lines += _md_table(["suite", "method", *(f"{n} shot" for n in shots)],
-                               [[suite, method, *(cells.get((suite, method, n, view, model), Stat()).cell()
-                                                  for n in shots)]
-                                for suite in suites for method in METHODS])
+            lines += _md_table(
+                ["suite", "method", *(f"{n} shot" for n in shots)],
+                [
+                    [suite, method, *(cells.get((suite, method, n, view, model), Stat()).cell() for n in shots)]
+                    for suite in suites
+                    for method in METHODS
+                ],
+            )
     return lines
 
 
@@ -47,9 +56,10 @@ def ablation_markdown(sweep: Sweep) -> list[str]:
         rounds = _unique(k for k, _, _ in cells)
         for view in _unique(v for _, v, _ in cells):
             lines += [f"### {suite}, {shots}-shot: {VIEW_TITLES[view]}, base model", ""]
-            lines += _md_table(["row", *map(_round_label, rounds)],
-                               [[row, *(stat(runs, view, "base", k).cell() for k in rounds)]
-                                for row, runs in rows.items()])
+            lines += _md_table(
+                ["row", *map(_round_label, rounds)],
+                [[row, *(stat(runs, view, "base", k).cell() for k in rounds)] for row, runs in rows.items()],
+            )
     return ["## Ablation: success rate (%) per round, rows in the sweep's order", "", *lines] if lines else []
 
 
@@ -58,16 +68,38 @@ def orderings_markdown(sweep: Sweep) -> list[str]:
     if not found:
         return []
     counts = {v: sum(o["verdict"] == v for o in found) for v in ("agrees", "tie", "disagrees")}
-    lines = ["## Against the paper's orderings", "",
-             "Official initial states, base model, last round (SEIL > baseline: against round 0), over "
-             "the seeds both sides finished. Seeds: where the claimed-better side was higher / equal / "
-             f"lower. {len(found)} checked: {counts['agrees']} agree, {counts['tie']} tie, "
-             f"{counts['disagrees']} disagree.", ""]
+    lines = [
+        "## Against the paper's orderings",
+        "",
+        "Official initial states, base model, last round (SEIL > baseline: against round 0), over "
+        "the seeds both sides finished. Seeds: where the claimed-better side was higher / equal / "
+        f"lower. {len(found)} checked: {counts['agrees']} agree, {counts['tie']} tie, "
+        f"{counts['disagrees']} disagree.",
+        "",
+    ]
     return lines + _md_table(
-        ["claim", "suite", "shots", "claimed better (%)", "claimed worse (%)", "seeds higher / equal / lower",
-         "verdict"],
-        [[o["claim"], o["suite"], str(o["shots"]), o["better"].cell(), o["worse"].cell(),
-          f"{o['higher']} / {o['equal']} / {o['lower']}", o["verdict"]] for o in found])
+        [
+            "claim",
+            "suite",
+            "shots",
+            "claimed better (%)",
+            "claimed worse (%)",
+            "seeds higher / equal / lower",
+            "verdict",
+        ],
+        [
+            [
+                o["claim"],
+                o["suite"],
+                str(o["shots"]),
+                o["better"].cell(),
+                o["worse"].cell(),
+                f"{o['higher']} / {o['equal']} / {o['lower']}",
+                o["verdict"],
+            ]
+            for o in found
+        ],
+    )
 
 
 def per_round_markdown(sweep: Sweep) -> list[str]:
@@ -80,10 +112,14 @@ def per_round_markdown(sweep: Sweep) -> list[str]:
         views = _unique(v for _, v, _ in cells)
         seeds = ", ".join(str(r.seed) for r in finished)
         lines += [f"### {suite}, {shots}-shot, row `{row}` (seed{'s' if len(finished) > 1 else ''} {seeds})", ""]
-        lines += _md_table(["round", *(f"SR {m} ({v})" if v != "official" else f"SR {m}"
-                                       for v in views for m in ("base", "EMA"))],
-                           [[str(k), *(cells[k, v, m].cell() for v in views for m in MODELS)]
-                            for k in _unique(k for k, _, _ in cells) if k != LAST])
+        lines += _md_table(
+            ["round", *(f"SR {m} ({v})" if v != "official" else f"SR {m}" for v in views for m in ("base", "EMA"))],
+            [
+                [str(k), *(cells[k, v, m].cell() for v in views for m in MODELS)]
+                for k in _unique(k for k, _, _ in cells)
+                if k != LAST
+            ],
+        )
         lines += [f"![{suite} {shots}-shot {row}]({plot_name(suite, shots, row)})", ""]
     return lines
 
@@ -91,19 +127,39 @@ def per_round_markdown(sweep: Sweep) -> list[str]:
 def stages_markdown(sweep: Sweep) -> list[str]:
     finished = sweep.finished
     lines = ["## Time per stage (seconds, over the runs that computed the stage)", ""]
-    lines += _md_table(["round", "stage", "computed", "mean s", "cached", "reused"],
-                       [[str(c["round"]), c["stage"], str(len(c["seconds"])),
-                         f"{statistics.fmean(c['seconds']):.1f}" if c["seconds"] else "-",
-                         str(c["cached"]), str(c["reused"])] for c in stage_stats(sweep)])
+    lines += _md_table(
+        ["round", "stage", "computed", "mean s", "cached", "reused"],
+        [
+            [
+                str(c["round"]),
+                c["stage"],
+                str(len(c["seconds"])),
+                f"{statistics.fmean(c['seconds']):.1f}" if c["seconds"] else "-",
+                str(c["cached"]),
+                str(c["reused"]),
+            ]
+            for c in stage_stats(sweep)
+        ],
+    )
     if finished:
         wall = sum(r.summary["wall_seconds"] for r in finished)
         # A run whose stages were all cached or copied spends its few seconds in Prefect by definition.
-        computing = [r for r in finished if any(not row["cached"] and not row.get("reused_from")
-                                                for row in stage_rows(r.summary))]
+        computing = [
+            r
+            for r in finished
+            if any(not row["cached"] and not row.get("reused_from") for row in stage_rows(r.summary))
+        ]
         shares = [r.summary["prefect_share"] for r in computing]
-        lines += [f"{len(finished)} finished runs: total wall time {wall:.0f} s ({wall / 3600:.1f} h)"
-                  + (f"; Prefect's share of the wall time of the {len(computing)} that computed stages: mean "
-                     f"{100 * statistics.fmean(shares):.1f}%, max {100 * max(shares):.1f}%." if shares else "."), ""]
+        lines += [
+            f"{len(finished)} finished runs: total wall time {wall:.0f} s ({wall / 3600:.1f} h)"
+            + (
+                f"; Prefect's share of the wall time of the {len(computing)} that computed stages: mean "
+                f"{100 * statistics.fmean(shares):.1f}%, max {100 * max(shares):.1f}%."
+                if shares
+                else "."
+            ),
+            "",
+        ]
     return lines
 
 
@@ -111,9 +167,13 @@ def missing_markdown(sweep: Sweep) -> list[str]:
     lines = [f"## Missing runs ({len(sweep.missing)})", ""]
     if not sweep.missing:
         return lines + ["none", ""]
-    return lines + _md_table(["run", "suite", "shots", "row", "seed", "folder", "why"],
-                             [[r.name, r.suite, str(r.shots), r.row, str(r.seed), f"`{r.folder}`",
-                               _cell_text(r.why) or "no summary.json"] for r in sweep.missing])
+    return lines + _md_table(
+        ["run", "suite", "shots", "row", "seed", "folder", "why"],
+        [
+            [r.name, r.suite, str(r.shots), r.row, str(r.seed), f"`{r.folder}`", _cell_text(r.why) or "no summary.json"]
+            for r in sweep.missing
+        ],
+    )
 
 
 def _cell_text(text: str) -> str:
@@ -123,11 +183,15 @@ def _cell_text(text: str) -> str:
 
 def report_markdown(sweep: Sweep) -> str:
     cells = table1(sweep)
-    lines = [f"# SEIL report: {sweep.name}", "",
-             f"{len(sweep.runs)} runs listed, {len(sweep.finished)} finished, {len(sweep.missing)} missing. "
-             "Cells: mean ± std (n seeds) in percent; std is the sample standard deviation (n - 1 in the "
-             "denominator), left out for n = 1; `-`: no finished run. The CSV files hold the same numbers "
-             "in percent to 2 decimals.", ""]
+    lines = [
+        f"# SEIL report: {sweep.name}",
+        "",
+        f"{len(sweep.runs)} runs listed, {len(sweep.finished)} finished, {len(sweep.missing)} missing. "
+        "Cells: mean ± std (n seeds) in percent; std is the sample standard deviation (n - 1 in the "
+        "denominator), left out for n = 1; `-`: no finished run. The CSV files hold the same numbers "
+        "in percent to 2 decimals.",
+        "",
+    ]
     lines += table1_markdown(sweep, cells) + ablation_markdown(sweep) + orderings_markdown(sweep)
     lines += per_round_markdown(sweep)
     lines += stages_markdown(sweep) + missing_markdown(sweep)
@@ -145,22 +209,60 @@ def write_csvs(sweep: Sweep, out: Path) -> None:
     """table1.csv and ablation.csv (every (suite, shots, row), not only multi-row settings) hold the
     cells; orderings.csv the paper's orderings checked; rounds.csv every run's success rates;
     stages.csv every stage of every run."""
-    _write_csv(out / "table1.csv", ["suite", "method", "shots", "view", "model", "mean", "std", "n", "values"],
-               [[*key, *s.csv()] for key, s in table1(sweep).items()])
-    _write_csv(out / "ablation.csv", ["suite", "shots", "row", "round", "view", "model", "mean", "std", "n"],
-               [[*setting, *key, *s.csv()[:3]] for setting, runs in groups(sweep).items()
-                for key, s in by_round(runs).items()])
-    _write_csv(out / "rounds.csv", ["run", "suite", "shots", "row", "seed", "round", "view", "model", "sr"],
-               [[r.name, r.suite, r.shots, r.row, r.seed, rec["round"], view, model, _pct(rec[VIEWS[view]][model])]
-                for r in sweep.finished for rec in r.summary["rounds"] for view in VIEWS if rec.get(VIEWS[view])
-                for model in MODELS])
-    _write_csv(out / "orderings.csv", ["claim", "suite", "shots", "seeds", "better_mean", "worse_mean",
-                                       "higher", "equal", "lower", "verdict"],
-               [[o["claim"], o["suite"], o["shots"], " ".join(map(str, o["seeds"])), _pct(o["better"].mean),
-                 _pct(o["worse"].mean), o["higher"], o["equal"], o["lower"], o["verdict"]] for o in orderings(sweep)])
-    _write_csv(out / "stages.csv", ["run", "round", "stage", "seconds", "cached", "reused"],
-               [[r.name, s["round"], s["stage"], f"{s['seconds']:.2f}", s["cached"], s.get("reused_from") or ""]
-                for r in sweep.finished for s in stage_rows(r.summary)])
+    _write_csv(
+        out / "table1.csv",
+        ["suite", "method", "shots", "view", "model", "mean", "std", "n", "values"],
+        [[*key, *s.csv()] for key, s in table1(sweep).items()],
+    )
+    _write_csv(
+        out / "ablation.csv",
+        ["suite", "shots", "row", "round", "view", "model", "mean", "std", "n"],
+        [
+            [*setting, *key, *s.csv()[:3]]
+            for setting, runs in groups(sweep).items()
+            for key, s in by_round(runs).items()
+        ],
+    )
+    _write_csv(
+        out / "rounds.csv",
+        ["run", "suite", "shots", "row", "seed", "round", "view", "model", "sr"],
+        [
+            [r.name, r.suite, r.shots, r.row, r.seed, rec["round"], view, model, _pct(rec[VIEWS[view]][model])]
+            for r in sweep.finished
+            for rec in r.summary["rounds"]
+            for view in VIEWS
+            if rec.get(VIEWS[view])
+            for model in MODELS
+        ],
+    )
+    _write_csv(
+        out / "orderings.csv",
+        ["claim", "suite", "shots", "seeds", "better_mean", "worse_mean", "higher", "equal", "lower", "verdict"],
+        [
+            [
+                o["claim"],
+                o["suite"],
+                o["shots"],
+                " ".join(map(str, o["seeds"])),
+                _pct(o["better"].mean),
+                _pct(o["worse"].mean),
+                o["higher"],
+                o["equal"],
+                o["lower"],
+                o["verdict"],
+            ]
+            for o in orderings(sweep)
+        ],
+    )
+    _write_csv(
+        out / "stages.csv",
+        ["run", "round", "stage", "seconds", "cached", "reused"],
+        [
+            [r.name, s["round"], s["stage"], f"{s['seconds']:.2f}", s["cached"], s.get("reused_from") or ""]
+            for r in sweep.finished
+            for s in stage_rows(r.summary)
+        ],
+    )
 
 
 def report(folder: Path, out: Path | None = None) -> str:

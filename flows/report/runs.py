@@ -1,5 +1,6 @@
 """Reading finished runs back (`seil report`): a run folder or a sweep folder (sweep.json) as a
 `Sweep` of `Run`s, each with its summary or why it is missing; `ReportError` for input it cannot use."""
+
 from __future__ import annotations
 
 import json
@@ -17,6 +18,7 @@ class ReportError(SeilError, ValueError):
 class Run:
     """One run of a sweep: its place in the tables, its summary (None: not finished, failed, or a
     summary of another setting) and, for a missing run, why (sweep.json's status, or the mismatch)."""
+
     name: str
     suite: str
     shots: int
@@ -30,6 +32,7 @@ class Run:
 @dataclass(frozen=True)
 class Sweep:
     """Runs sorted by suite, shots, row (in the sweep's order) and seed; `rows` in the sweep's order."""
+
     name: str
     rows: list[str]
     runs: list[Run]
@@ -57,8 +60,10 @@ def load(folder: Path) -> Sweep:
     if (folder / "summary.json").is_file():
         return _load_run(folder)
     found = "no such folder" if not folder.is_dir() else "no sweep.json or summary.json in it"
-    raise ReportError(f"{folder}: {found}; expected a sweep folder (ROOT/sweeps/NAME with sweep.json) "
-                      "or a finished run folder (ROOT/runs/NAME with summary.json)")
+    raise ReportError(
+        f"{folder}: {found}; expected a sweep folder (ROOT/sweeps/NAME with sweep.json) "
+        "or a finished run folder (ROOT/runs/NAME with summary.json)"
+    )
 
 
 def _load_run(folder: Path) -> Sweep:
@@ -80,12 +85,15 @@ def _load_sweep(folder: Path) -> Sweep:
         runs = [_sweep_run(folder, entry) for entry in spec["runs"]]
         name = spec["name"]
     except (KeyError, TypeError, ValueError) as e:
-        raise ReportError(f"{path}: expected name, rows and runs of {{run, run_dir, suite, shots, row, seed}} "
-                          f"({e!r})") from e
+        raise ReportError(
+            f"{path}: expected name, rows and runs of {{run, run_dir, suite, shots, row, seed}} ({e!r})"
+        ) from e
     strays = sorted({r.row for r in runs} - set(rows))
     if strays or not rows:
-        raise ReportError(f"{path}: runs of rows {strays or '[]'} that are not in its rows {rows}; "
-                          "expected every run's row among the rows")
+        raise ReportError(
+            f"{path}: runs of rows {strays or '[]'} that are not in its rows {rows}; "
+            "expected every run's row among the rows"
+        )
     order = {row: i for i, row in enumerate(rows)}
     runs.sort(key=lambda r: (r.suite, r.shots, order[r.row], r.seed, r.name))
     return Sweep(name, rows, runs)
@@ -94,8 +102,16 @@ def _load_sweep(folder: Path) -> Sweep:
 def _sweep_run(sweep_folder: Path, entry: dict) -> Run:
     """A sweep.json entry with its summary; a summary of another suite, shots or seed (a folder
     reused by a different sweep) counts as missing rather than lending its numbers to this cell."""
-    run = Run(entry["run"], entry["suite"], int(entry["shots"]), entry["row"], int(entry["seed"]),
-              _run_folder(sweep_folder, entry), None, entry.get("status", ""))
+    run = Run(
+        entry["run"],
+        entry["suite"],
+        int(entry["shots"]),
+        entry["row"],
+        int(entry["seed"]),
+        _run_folder(sweep_folder, entry),
+        None,
+        entry.get("status", ""),
+    )
     path = run.folder / "summary.json"
     if not path.is_file():
         return run

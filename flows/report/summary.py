@@ -1,12 +1,15 @@
 """One run's summary.json as the report reads it: the views and models measured, the last round,
 Table I's methods, a run's success rate in a round (`run_sr`), its stages and how much of its wall
 time was spent outside them."""
+
 from __future__ import annotations
 
 MODELS = ("base", "ema")
 VIEWS = {"official": "success_rate", "perturbed": "success_rate_perturbed"}  # view -> summary key
-VIEW_TITLES = {"official": "Official initial states",
-               "perturbed": "Official initial states + small E_aug offsets (perturbed)"}
+VIEW_TITLES = {
+    "official": "Official initial states",
+    "perturbed": "Official initial states + small E_aug offsets (perturbed)",
+}
 MODEL_TITLES = {"base": "base model", "ema": "EMA model"}
 LAST = "last"  # a run's final round, whichever number it has (runs can stop early on saturation)
 METHODS = {"baseline": 0, "SEIL": LAST}  # Table I: round 0 is the few-shot baseline
@@ -22,8 +25,7 @@ def stage_rows(summary: dict) -> list[dict]:
 
 def busy_seconds(rows: list[dict]) -> float:
     """Length of the union of the stage bodies' time intervals (base and EMA stages overlap)."""
-    spans = sorted((r["started"], r["started"] + r["seconds"]) for r in rows
-                   if not r["cached"] and r["seconds"] > 0)
+    spans = sorted((r["started"], r["started"] + r["seconds"]) for r in rows if not r["cached"] and r["seconds"] > 0)
     total, end = 0.0, float("-inf")
     for a, b in spans:
         if b <= end:
@@ -43,8 +45,11 @@ def prefect_share(summary: dict) -> float:
 def success_table(summary: dict) -> list[dict]:
     rows = []
     for r in summary["rounds"]:
-        row = {"round": r["round"], "SR base": round(100 * r["success_rate"]["base"], 1),
-               "SR EMA": round(100 * r["success_rate"]["ema"], 1)}
+        row = {
+            "round": r["round"],
+            "SR base": round(100 * r["success_rate"]["base"], 1),
+            "SR EMA": round(100 * r["success_rate"]["ema"], 1),
+        }
         for name, sr in sorted(r["per_task"]["base"].items()):
             row[f"base {name[:24]}"] = round(100 * sr, 1)
         rows.append(row)

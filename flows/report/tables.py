@@ -1,10 +1,11 @@
 """The report's numbers: a cell over seeds (`Stat`), the runs of each setting, Table I's cells, the
 cells per round and the time per stage."""
+
 from __future__ import annotations
 
 import statistics
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 from .runs import Run, Sweep
 from .summary import LAST, METHODS, MODELS, VIEWS, run_sr, stage_rows
@@ -13,6 +14,7 @@ from .summary import LAST, METHODS, MODELS, VIEWS, run_sr, stage_rows
 @dataclass(frozen=True)
 class Stat:
     """One table cell: success rates (fractions) over seeds, in seed order."""
+
     values: tuple[float, ...] = ()
 
     @property
@@ -44,8 +46,9 @@ def _pct(x: float | None) -> str:
 
 
 def stat(runs: Iterable[Run], view: str, model: str, round_: int | str) -> Stat:
-    return Stat(tuple(v for r in runs if r.summary is not None
-                      and (v := run_sr(r.summary, view, model, round_)) is not None))
+    return Stat(
+        tuple(v for r in runs if r.summary is not None and (v := run_sr(r.summary, view, model, round_)) is not None)
+    )
 
 
 def views_measured(runs: Iterable[Run]) -> list[str]:
@@ -77,17 +80,25 @@ def table1(sweep: Sweep) -> dict[tuple[str, str, int, str, str], Stat]:
     row = table1_row(sweep)
     settings = {(s, n): runs for (s, n, r), runs in groups(sweep).items() if r == row}
     views = views_measured(r for runs in settings.values() for r in runs)
-    return {(suite, method, shots, view, model): stat(runs, view, model, round_)
-            for view in views for model in MODELS for (suite, shots), runs in settings.items()
-            for method, round_ in METHODS.items()}
+    return {
+        (suite, method, shots, view, model): stat(runs, view, model, round_)
+        for view in views
+        for model in MODELS
+        for (suite, shots), runs in settings.items()
+        for method, round_ in METHODS.items()
+    }
 
 
 def by_round(runs: list[Run]) -> dict[tuple[int | str, str, str], Stat]:
     """Cells by (round, view, model) over `runs`: rounds 0 to the last any run reached, then LAST."""
     reached = [rec["round"] for r in runs if r.summary is not None for rec in r.summary["rounds"]]
     rounds = [*range(max(reached, default=-1) + 1), LAST]
-    return {(k, view, model): stat(runs, view, model, k)
-            for k in rounds for view in views_measured(runs) for model in MODELS}
+    return {
+        (k, view, model): stat(runs, view, model, k)
+        for k in rounds
+        for view in views_measured(runs)
+        for model in MODELS
+    }
 
 
 def stage_stats(sweep: Sweep) -> list[dict]:
@@ -96,8 +107,10 @@ def stage_stats(sweep: Sweep) -> list[dict]:
     cells: dict[tuple, dict] = {}
     for r in sweep.finished:
         for s in stage_rows(r.summary):
-            c = cells.setdefault((s["round"], s["stage"]), {"round": s["round"], "stage": s["stage"],
-                                                           "seconds": [], "cached": 0, "reused": 0})
+            c = cells.setdefault(
+                (s["round"], s["stage"]),
+                {"round": s["round"], "stage": s["stage"], "seconds": [], "cached": 0, "reused": 0},
+            )
             if s.get("reused_from"):
                 c["reused"] += 1
             elif s["cached"]:
@@ -105,8 +118,10 @@ def stage_stats(sweep: Sweep) -> list[dict]:
             else:
                 c["seconds"].append(s["seconds"])
     stage_order = {stage: i for i, stage in enumerate(_unique(stage for _, stage in cells))}
-    return sorted(cells.values(), key=lambda c: (c["round"] != "-", c["round"] if c["round"] != "-" else 0,
-                                                 stage_order[c["stage"]]))
+    return sorted(
+        cells.values(),
+        key=lambda c: (c["round"] != "-", c["round"] if c["round"] != "-" else 0, stage_order[c["stage"]]),
+    )
 
 
 def settings(sweep: Sweep) -> dict[tuple[str, int], dict[str, list[Run]]]:

@@ -48,18 +48,62 @@ chunked appends and reads), `integrity` (the checksum manifest, StoreDamage), `t
 (TrajectoryStore, open_checked, open_finished), `outputs` (atomic_output, write_subset, concat),
 `replay` (import_replay_buffer). Every name is re-exported here.
 """
-from .schema import (FORMAT, FORMAT_VERSION, CHUNK_BYTES, META_CHUNK, _KEY_RE, _COLUMNS, StoreError, EpisodeMeta,
-                     Episode, _encode, _decode, _errors, _validate_episode)
-from .storage import _blosc, _chunk_len, _is_local, _local, _same_location, _zarr_store, _append_rows, _BlockReader
-from .integrity import (StoreDamage, MANIFEST, MANIFEST_VERSION, _DIGEST_HEX, _digest, _CHUNK_RE, _episode_span,
-                        _Namer, _fingerprint_of, _list_files, _hash_files, _read_manifest, _check_manifest,
-                        _ends_if_intact, _VerifiedStore, _scan_files, _damage)
-from .trajectories import TrajectoryStore, open_checked, open_finished
-from .outputs import atomic_output, _COPY_FIELDS, _copy_stores, _write_batched, write_subset, concat, _describe
+
+from .integrity import (
+    _CHUNK_RE,
+    _DIGEST_HEX,
+    MANIFEST,
+    MANIFEST_VERSION,
+    StoreDamage,
+    _check_manifest,
+    _damage,
+    _digest,
+    _ends_if_intact,
+    _episode_span,
+    _fingerprint_of,
+    _hash_files,
+    _list_files,
+    _Namer,
+    _read_manifest,
+    _scan_files,
+    _VerifiedStore,
+)
+from .outputs import _COPY_FIELDS, _copy_stores, _describe, _write_batched, atomic_output, concat, write_subset
 from .replay import import_replay_buffer
+from .schema import (
+    _COLUMNS,
+    _KEY_RE,
+    CHUNK_BYTES,
+    FORMAT,
+    FORMAT_VERSION,
+    META_CHUNK,
+    Episode,
+    EpisodeMeta,
+    StoreError,
+    _decode,
+    _encode,
+    _errors,
+    _validate_episode,
+)
+from .storage import _append_rows, _BlockReader, _blosc, _chunk_len, _is_local, _local, _same_location, _zarr_store
+from .trajectories import TrajectoryStore, open_checked, open_finished
 
 __all__ = [
-    "FORMAT", "FORMAT_VERSION", "CHUNK_BYTES", "META_CHUNK", "MANIFEST", "MANIFEST_VERSION",
-    "StoreError", "StoreDamage", "EpisodeMeta", "Episode", "TrajectoryStore",
-    "open_checked", "open_finished", "atomic_output", "write_subset", "concat", "import_replay_buffer",
+    "FORMAT",
+    "FORMAT_VERSION",
+    "CHUNK_BYTES",
+    "META_CHUNK",
+    "MANIFEST",
+    "MANIFEST_VERSION",
+    "StoreError",
+    "StoreDamage",
+    "EpisodeMeta",
+    "Episode",
+    "TrajectoryStore",
+    "open_checked",
+    "open_finished",
+    "atomic_output",
+    "write_subset",
+    "concat",
+    "import_replay_buffer",
 ]

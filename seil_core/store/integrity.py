@@ -2,6 +2,7 @@
 the fingerprint over root attributes and manifest, listing and hashing a store's files, naming the
 array, chunk and episodes a damaged file holds (`_Namer`), and the read-time check of every byte
 (`_VerifiedStore`)."""
+
 from __future__ import annotations
 
 import asyncio
@@ -34,6 +35,7 @@ _DIGEST_HEX = 32  # sha256, first 128 bits: an accidental collision is out of re
 def _digest(b) -> str:
     """sha256 (first 128 bits, hex) of bytes or a contiguous buffer."""
     return hashlib.sha256(b).hexdigest()[:_DIGEST_HEX]
+
 
 # -------------------------------------------------------------------- the checksum manifest
 _CHUNK_RE = re.compile(r"(?P<array>.+?)/c/(?P<chunk>\d+)(?:/\d+)*")
@@ -88,9 +90,11 @@ class _Namer:
 
     def error(self, problems: list[str]) -> StoreDamage:
         shown = "; ".join(problems[:5]) + (f"; and {len(problems) - 5} more" if len(problems) > 5 else "")
-        return StoreDamage(f"{self.path}: damaged store: {shown}. The store's bytes are not those recorded "
-                           "when it was finished, so nothing is read from it: re-make it or restore a copy "
-                           f"(`seil inspect --verify {self.path}` lists every damaged chunk)")
+        return StoreDamage(
+            f"{self.path}: damaged store: {shown}. The store's bytes are not those recorded "
+            "when it was finished, so nothing is read from it: re-make it or restore a copy "
+            f"(`seil inspect --verify {self.path}` lists every damaged chunk)"
+        )
 
 
 def _fingerprint_of(attrs: dict, manifest: dict) -> str:
@@ -105,7 +109,7 @@ def _list_files(fs, root: str) -> dict[str, int]:
     out = {}
     for p, info in fs.find(root, detail=True, withdirs=False).items():
         p = p.rstrip("/")
-        rel = p[len(root) + 1:] if p.startswith(root + "/") else p
+        rel = p[len(root) + 1 :] if p.startswith(root + "/") else p
         if rel not in ("zarr.json", f"{MANIFEST}/zarr.json"):
             out[rel] = int(info["size"])
     return out
@@ -130,14 +134,19 @@ def _read_manifest(path: str, fs, root: str, attrs: dict) -> dict:
         manifest = meta["attributes"]
         files = manifest["files"]
     except FileNotFoundError:
-        raise StoreDamage(f"{path}: damaged store: it is finished (fingerprint {attrs['fingerprint']}) but its "
-                          f"checksum manifest ({MANIFEST}/zarr.json) is missing; re-make it") from None
+        raise StoreDamage(
+            f"{path}: damaged store: it is finished (fingerprint {attrs['fingerprint']}) but its "
+            f"checksum manifest ({MANIFEST}/zarr.json) is missing; re-make it"
+        ) from None
     except (ValueError, KeyError, TypeError) as e:
-        raise StoreDamage(f"{path}: damaged store: its checksum manifest ({MANIFEST}/zarr.json) is unreadable "
-                          f"({e}); re-make it") from None
+        raise StoreDamage(
+            f"{path}: damaged store: its checksum manifest ({MANIFEST}/zarr.json) is unreadable ({e}); re-make it"
+        ) from None
     if _fingerprint_of(attrs, manifest) != attrs["fingerprint"]:
-        raise StoreDamage(f"{path}: damaged store: its root attributes or checksum manifest changed after it was "
-                          f"finished (they no longer hash to its fingerprint {attrs['fingerprint']}); re-make it")
+        raise StoreDamage(
+            f"{path}: damaged store: its root attributes or checksum manifest changed after it was "
+            f"finished (they no longer hash to its fingerprint {attrs['fingerprint']}); re-make it"
+        )
     if not isinstance(files, dict):
         raise StoreDamage(f"{path}: damaged store: its checksum manifest has no file table; re-make it")
     return manifest
@@ -160,8 +169,12 @@ def _ends_if_intact(path: str, fs, root: str, manifest: dict, bad: set[str]) -> 
     if any(r.startswith("meta/episode_ends/") for r in bad):
         return None
     try:
-        g = zarr.open_group(store=zarr.storage.LocalStore(_local(path), read_only=True) if _is_local(path)
-                            else zarr.storage.FsspecStore(fs, path=root, read_only=True), mode="r")
+        g = zarr.open_group(
+            store=zarr.storage.LocalStore(_local(path), read_only=True)
+            if _is_local(path)
+            else zarr.storage.FsspecStore(fs, path=root, read_only=True),
+            mode="r",
+        )
         return np.asarray(g["meta/episode_ends"][: int(manifest.get("episodes", 0))])
     except Exception:  # only for the message; the damage is reported either way
         return None
@@ -210,14 +223,19 @@ def _scan_files(path: str, so: dict | None, episodes: int, steps: int, arrays: l
     missing = sorted(r for r, v in hashed.items() if v is None)
     if missing:
         raise StoreError(f"{path}: files vanished while it was being finished ({missing[:3]})")
-    return {"version": MANIFEST_VERSION, "digest": f"sha256/{_DIGEST_HEX * 4}",
-            "episodes": episodes, "steps": steps,
-            "chunk_len": {name: int(arr.chunks[0]) for name, arr in arrays},
-            "files": {r: [v[0], v[1]] for r, v in sorted(hashed.items())}}
+    return {
+        "version": MANIFEST_VERSION,
+        "digest": f"sha256/{_DIGEST_HEX * 4}",
+        "episodes": episodes,
+        "steps": steps,
+        "chunk_len": {name: int(arr.chunks[0]) for name, arr in arrays},
+        "files": {r: [v[0], v[1]] for r, v in sorted(hashed.items())},
+    }
 
 
-def _damage(path: str, so: dict | None, fingerprint: str | None, opened_manifest: dict | None,
-            ends: np.ndarray) -> list[str]:
+def _damage(
+    path: str, so: dict | None, fingerprint: str | None, opened_manifest: dict | None, ends: np.ndarray
+) -> list[str]:
     """What `TrajectoryStore.damage` returns, for the store at `path` as it was opened (its
     fingerprint, manifest and committed episode ends)."""
     if fingerprint is None or opened_manifest is None:
@@ -228,8 +246,7 @@ def _damage(path: str, so: dict | None, fingerprint: str | None, opened_manifest
     except (OSError, ValueError) as e:
         return [f"its root zarr.json is missing or unreadable ({e})"]
     if attrs.get("fingerprint") != fingerprint:
-        return [f"it changed since it was opened (fingerprint {fingerprint}, now "
-                f"{attrs.get('fingerprint')})"]
+        return [f"it changed since it was opened (fingerprint {fingerprint}, now {attrs.get('fingerprint')})"]
     try:
         manifest = _read_manifest(path, fs, root, attrs)
     except StoreDamage as e:
@@ -242,6 +259,5 @@ def _damage(path: str, so: dict | None, fingerprint: str | None, opened_manifest
     for r in sorted(set(files) | set(hashed)):
         got = hashed.get(r)
         if got is None or r not in files or tuple(files[r]) != got:
-            out.append(namer.problem(r, files.get(r), None if got is None else got[0],
-                                     None if got is None else got[1]))
+            out.append(namer.problem(r, files.get(r), None if got is None else got[0], None if got is None else got[1]))
     return out

@@ -1,5 +1,6 @@
 """Write-once outputs: `atomic_output` (built beside the target, moved into place) and the stores
 copied from others on top of it (`write_subset`, `concat`)."""
+
 from __future__ import annotations
 
 import os
@@ -52,8 +53,13 @@ def atomic_output(path: str | Path) -> Iterator[str]:
 _COPY_FIELDS = set(EpisodeMeta.model_fields) - {"length"}
 
 
-def _copy_stores(sources: list[tuple[TrajectoryStore, list[int]]], out: str | Path, storage_options: dict | None,
-                 meta_updates: dict[str, Any], frame_shape: tuple | None) -> TrajectoryStore:
+def _copy_stores(
+    sources: list[tuple[TrajectoryStore, list[int]]],
+    out: str | Path,
+    storage_options: dict | None,
+    meta_updates: dict[str, Any],
+    frame_shape: tuple | None,
+) -> TrajectoryStore:
     for src, _ in sources:
         if _same_location(src.path, out):
             raise StoreError(f"{out}: is also an input; write the result to a new path")
@@ -66,8 +72,12 @@ def _copy_stores(sources: list[tuple[TrajectoryStore, list[int]]], out: str | Pa
         if len(v) != total:
             raise StoreError(f"{out}: meta update {k!r} has {len(v)} values for {total} episodes")
     with atomic_output(out) as tmp:
-        dst = TrajectoryStore.create(tmp, overwrite=True, storage_options=storage_options,
-                                     first_frame_shape=frame_shape[:2] if frame_shape else None)
+        dst = TrajectoryStore.create(
+            tmp,
+            overwrite=True,
+            storage_options=storage_options,
+            first_frame_shape=frame_shape[:2] if frame_shape else None,
+        )
 
         def copies() -> Iterator[tuple[Episode, str]]:
             j = 0
@@ -100,8 +110,14 @@ def _write_batched(dst: TrajectoryStore, episodes: Iterable[tuple[Episode, str]]
     dst.finalize()
 
 
-def write_subset(src: TrajectoryStore, indices: Iterable[int], out: str | Path, *,
-                 storage_options: dict | None = None, **meta_updates: Any) -> TrajectoryStore:
+def write_subset(
+    src: TrajectoryStore,
+    indices: Iterable[int],
+    out: str | Path,
+    *,
+    storage_options: dict | None = None,
+    **meta_updates: Any,
+) -> TrajectoryStore:
     """A new finalized store at `out` holding src's episodes `indices` in that order, built beside `out`
     and moved into place. `meta_updates` set metadata fields on every copied episode (a list, tuple or
     array gives one value per episode). Each episode keeps the provenance it has, or gets
@@ -115,8 +131,10 @@ def concat(stores: list[TrajectoryStore], out: str | Path, *, storage_options: d
     filled = [s for s in stores if len(s)]
     for s in filled[1:]:
         if s.keys != filled[0].keys or s.first_frame_shape != filled[0].first_frame_shape:
-            raise StoreError(f"{out}: cannot concatenate {s.path} (keys {_describe(s)}) with "
-                             f"{filled[0].path} (keys {_describe(filled[0])})")
+            raise StoreError(
+                f"{out}: cannot concatenate {s.path} (keys {_describe(s)}) with "
+                f"{filled[0].path} (keys {_describe(filled[0])})"
+            )
     frame_shape = filled[0].first_frame_shape if filled else None
     return _copy_stores([(s, list(range(len(s)))) for s in stores], out, storage_options, {}, frame_shape)
 

@@ -1,4 +1,5 @@
 """Bringing a diffusion_policy ReplayBuffer (Zarr v2 or v3) in as a finished trajectory store."""
+
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -16,16 +17,26 @@ from .storage import _BlockReader, _zarr_store
 from .trajectories import TrajectoryStore
 
 
-def import_replay_buffer(src_path: str | Path, out: str | Path, *, task_index: int = 0, task_name: str = "",
-                         instruction: str = "", source: Literal["expert", "base", "ema"] = "expert",
-                         action_key: str = "action", success: bool = True, first_frame_key: str | None = None,
-                         storage_options: dict | None = None) -> TrajectoryStore:
+def import_replay_buffer(
+    src_path: str | Path,
+    out: str | Path,
+    *,
+    task_index: int = 0,
+    task_name: str = "",
+    instruction: str = "",
+    source: Literal["expert", "base", "ema"] = "expert",
+    action_key: str = "action",
+    success: bool = True,
+    first_frame_key: str | None = None,
+    storage_options: dict | None = None,
+) -> TrajectoryStore:
     """Read a diffusion_policy ReplayBuffer (Zarr v2 or v3: data/<key>, meta/episode_ends) into a new
     finalized store at `out`. `action_key` is stored as 'action'. The first frame comes from
     `first_frame_key`, by default the first (alphabetically) uint8 key shaped (T, H, W, 3), if any."""
     try:
-        template = EpisodeMeta(task_index=task_index, task_name=task_name, instruction=instruction, source=source,
-                               success=success)
+        template = EpisodeMeta(
+            task_index=task_index, task_name=task_name, instruction=instruction, source=source, success=success
+        )
     except pydantic.ValidationError as e:
         raise StoreError(f"{src_path}: invalid metadata for the imported episodes: {_errors(e)}") from None
     fs, root = fsspec.core.url_to_fs(str(src_path), **(storage_options or {}))
@@ -36,8 +47,10 @@ def import_replay_buffer(src_path: str | Path, out: str | Path, *, task_index: i
         data = {k: a for k, a in g["data"].arrays()}
         ends = np.asarray(g["meta/episode_ends"][:], dtype=np.int64)
     except (KeyError, FileNotFoundError, zarr.errors.BaseZarrError) as e:
-        raise StoreError(f"{src_path}: not a ReplayBuffer store (it needs data/<key> arrays and "
-                         f"meta/episode_ends; {'missing ' if isinstance(e, KeyError) else ''}{e})") from None
+        raise StoreError(
+            f"{src_path}: not a ReplayBuffer store (it needs data/<key> arrays and "
+            f"meta/episode_ends; {'missing ' if isinstance(e, KeyError) else ''}{e})"
+        ) from None
     if action_key not in data:
         raise StoreError(f"{src_path}: no data/{action_key} (keys: {sorted(data)}); pass action_key")
     if action_key != "action" and "action" in data:
@@ -50,8 +63,10 @@ def import_replay_buffer(src_path: str | Path, out: str | Path, *, task_index: i
     starts = np.concatenate([[0], ends[:-1]])
     bad = np.flatnonzero((ends <= starts) | (ends > n_steps))
     if len(bad):
-        raise StoreError(f"{src_path}: meta/episode_ends is not increasing within the {n_steps} steps of data/ "
-                         f"at episode {int(bad[0])} (ends {ends[max(0, bad[0] - 1): bad[0] + 1].tolist()})")
+        raise StoreError(
+            f"{src_path}: meta/episode_ends is not increasing within the {n_steps} steps of data/ "
+            f"at episode {int(bad[0])} (ends {ends[max(0, bad[0] - 1) : bad[0] + 1].tolist()})"
+        )
     readers = {("action" if k == action_key else k): _BlockReader(a, n_steps) for k, a in data.items()}
     with atomic_output(out) as tmp:
         dst = TrajectoryStore.create(tmp, overwrite=True, storage_options=storage_options)

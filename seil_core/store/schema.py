@@ -1,6 +1,7 @@
 """The episode schema: `Episode` and its metadata `EpisodeMeta`, how the metadata is stored as meta/
 columns (`_COLUMNS`, `_encode`, `_decode`), the format constants, `StoreError`, and the check of one
 episode against a store's keys (`_validate_episode`)."""
+
 from __future__ import annotations
 
 import json
@@ -63,12 +64,20 @@ class Episode:
 
 # meta/ column -> (dtype, how a value is stored); -1 stands for None in int columns, NaN in floats.
 _COLUMNS: dict[str, tuple[str, str]] = {
-    "task_index": ("int64", "int"), "round": ("int64", "int"),
-    "init_state_index": ("int64", "int"), "seed": ("int64", "int"), "length": ("int64", "int"),
-    "success": ("bool", "bool"), "confidence": ("float64", "float"),
-    "task_name": ("str", "str"), "instruction": ("str", "str"), "source": ("str", "str"),
+    "task_index": ("int64", "int"),
+    "round": ("int64", "int"),
+    "init_state_index": ("int64", "int"),
+    "seed": ("int64", "int"),
+    "length": ("int64", "int"),
+    "success": ("bool", "bool"),
+    "confidence": ("float64", "float"),
+    "task_name": ("str", "str"),
+    "instruction": ("str", "str"),
+    "source": ("str", "str"),
     "failure_reason": ("str", "str"),
-    "eaug_offsets": ("str", "json"), "provenance": ("str", "json"), "extra": ("str", "json"),
+    "eaug_offsets": ("str", "json"),
+    "provenance": ("str", "json"),
+    "extra": ("str", "json"),
 }
 
 
@@ -103,11 +112,14 @@ def _decode(columns: dict[str, list]) -> list[EpisodeMeta]:
 
 
 def _errors(e: pydantic.ValidationError) -> str:
-    return "; ".join(f"{'.'.join(map(str, err['loc'])) or 'meta'}: {err['msg']} (got {err['input']!r})"
-                     for err in e.errors())
+    return "; ".join(
+        f"{'.'.join(map(str, err['loc'])) or 'meta'}: {err['msg']} (got {err['input']!r})" for err in e.errors()
+    )
 
-def _validate_episode(ep: Episode, where: str, schema: dict | None,
-                      frames: tuple | bool | None) -> tuple[dict[str, np.ndarray], EpisodeMeta, np.ndarray | None]:
+
+def _validate_episode(
+    ep: Episode, where: str, schema: dict | None, frames: tuple | bool | None
+) -> tuple[dict[str, np.ndarray], EpisodeMeta, np.ndarray | None]:
     """Check one episode against the store's keys and first frames (`frames`: the required shape,
     False for none, None if not yet decided)."""
     if not isinstance(ep, Episode):
@@ -122,8 +134,10 @@ def _validate_episode(ep: Episode, where: str, schema: dict | None,
         if not x.dtype.isnative:
             x = x.astype(x.dtype.newbyteorder("="))
         if x.ndim < 1 or x.dtype.kind not in "biuf":
-            raise StoreError(f"{where}: key {k!r} must be a numeric array with time on axis 0, "
-                             f"got dtype {x.dtype} and shape {x.shape}")
+            raise StoreError(
+                f"{where}: key {k!r} must be a numeric array with time on axis 0, "
+                f"got dtype {x.dtype} and shape {x.shape}"
+            )
         data[k], lengths[k] = x, x.shape[0]
     if len(set(lengths.values())) > 1:
         raise StoreError(f"{where}: keys have different lengths along time: {lengths}")
@@ -132,19 +146,25 @@ def _validate_episode(ep: Episode, where: str, schema: dict | None,
         raise StoreError(f"{where}: empty episode (T=0)")
     if schema is not None:
         if set(data) != set(schema):
-            raise StoreError(f"{where}: keys differ from the store's: missing {sorted(set(schema) - set(data))}, "
-                             f"unexpected {sorted(set(data) - set(schema))}")
+            raise StoreError(
+                f"{where}: keys differ from the store's: missing {sorted(set(schema) - set(data))}, "
+                f"unexpected {sorted(set(data) - set(schema))}"
+            )
         for k, x in data.items():
             shape, dtype = schema[k]
             if x.shape[1:] != shape or x.dtype != dtype:
-                raise StoreError(f"{where}: key {k!r} has per-step shape {x.shape[1:]} dtype {x.dtype}; "
-                                 f"the store holds shape {shape} dtype {dtype}")
+                raise StoreError(
+                    f"{where}: key {k!r} has per-step shape {x.shape[1:]} dtype {x.dtype}; "
+                    f"the store holds shape {shape} dtype {dtype}"
+                )
     for k, x in data.items():
         if x.dtype.kind == "f":
             bad = ~np.isfinite(x.reshape(T, -1)).all(axis=1)
             if bad.any():
-                raise StoreError(f"{where}: key {k!r} has non-finite values (NaN or inf) at step "
-                                 f"{int(np.argmax(bad))}; actions and float observations must be finite")
+                raise StoreError(
+                    f"{where}: key {k!r} has non-finite values (NaN or inf) at step "
+                    f"{int(np.argmax(bad))}; actions and float observations must be finite"
+                )
     try:
         meta = EpisodeMeta.model_validate(ep.meta.model_dump() if isinstance(ep.meta, EpisodeMeta) else ep.meta)
     except pydantic.ValidationError as e:
@@ -158,9 +178,12 @@ def _validate_episode(ep: Episode, where: str, schema: dict | None,
     else:
         frame = np.asarray(frame)
         if frames is False:
-            raise StoreError(f"{where}: the store has no first frames (its first episode had none); "
-                             "this one brings one")
+            raise StoreError(
+                f"{where}: the store has no first frames (its first episode had none); this one brings one"
+            )
         if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3 or (frames and frame.shape != frames):
-            raise StoreError(f"{where}: first_frame has shape {frame.shape} dtype {frame.dtype}; expected "
-                             f"{frames or '(H, W, 3)'} uint8")
+            raise StoreError(
+                f"{where}: first_frame has shape {frame.shape} dtype {frame.dtype}; expected "
+                f"{frames or '(H, W, 3)'} uint8"
+            )
     return data, meta, frame

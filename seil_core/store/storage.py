@@ -1,6 +1,7 @@
 """Where a store lives and how its arrays are laid out, written and read: local paths vs URLs, the
 zarr store for a path, Blosc codecs and chunk lengths, concurrent appends (`_append_rows`) and
 chunk-aligned block reads (`_BlockReader`)."""
+
 from __future__ import annotations
 
 import asyncio
@@ -59,6 +60,7 @@ def _append_rows(rows: list[tuple[zarr.Array, int, np.ndarray]]) -> None:
     errors = [e for e in zarr_sync(all_rows()) if isinstance(e, BaseException)]
     if errors:
         raise errors[0]
+
 
 class _BlockReader:
     """Reads axis-0 ranges of an array, keeping the last chunk-aligned block so that consecutive

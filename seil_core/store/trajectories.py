@@ -1,5 +1,6 @@
 """`TrajectoryStore`: create, open (trimming a torn tail, checking a finished store's manifest),
 append, read, score, finalize, summary; and `open_checked` / `open_finished` for consumers."""
+
 from __future__ import annotations
 
 import json
@@ -15,9 +16,19 @@ import numpy as np
 import zarr
 
 from .integrity import MANIFEST, _check_manifest, _damage, _fingerprint_of, _Namer, _scan_files, _VerifiedStore
-from .schema import FORMAT, FORMAT_VERSION, META_CHUNK, _COLUMNS, Episode, EpisodeMeta, StoreError, _decode, \
-    _encode, _validate_episode
-from .storage import _append_rows, _blosc, _BlockReader, _chunk_len, _is_local, _local, _zarr_store
+from .schema import (
+    _COLUMNS,
+    FORMAT,
+    FORMAT_VERSION,
+    META_CHUNK,
+    Episode,
+    EpisodeMeta,
+    StoreError,
+    _decode,
+    _encode,
+    _validate_episode,
+)
+from .storage import _append_rows, _BlockReader, _blosc, _chunk_len, _is_local, _local, _zarr_store
 
 
 class TrajectoryStore:
@@ -29,8 +40,14 @@ class TrajectoryStore:
 
     # ---------------------------------------------------------------- create / open
     @classmethod
-    def create(cls, path_or_url: str | Path, *, overwrite: bool = False, storage_options: dict | None = None,
-               first_frame_shape: tuple[int, int] | None = None) -> TrajectoryStore:
+    def create(
+        cls,
+        path_or_url: str | Path,
+        *,
+        overwrite: bool = False,
+        storage_options: dict | None = None,
+        first_frame_shape: tuple[int, int] | None = None,
+    ) -> TrajectoryStore:
         """A new empty store. `first_frame_shape` (H, W) makes first frames required from the start;
         otherwise the first episode decides whether the store has them."""
         fs, root = fsspec.core.url_to_fs(str(path_or_url), **(storage_options or {}))
@@ -38,8 +55,13 @@ class TrajectoryStore:
             raise StoreError(f"{path_or_url}: already exists (pass overwrite=True to replace it)")
         group = zarr.open_group(store=_zarr_store(path_or_url, False, storage_options), mode="w")
         for name, (dtype, _) in _COLUMNS.items():
-            group.create_array(f"meta/{name}", shape=(0,), chunks=(META_CHUNK,), dtype=dtype,
-                               fill_value=math.nan if dtype == "float64" else None)
+            group.create_array(
+                f"meta/{name}",
+                shape=(0,),
+                chunks=(META_CHUNK,),
+                dtype=dtype,
+                fill_value=math.nan if dtype == "float64" else None,
+            )
         group.create_array("meta/episode_ends", shape=(0,), chunks=(META_CHUNK,), dtype="int64")
         attrs: dict[str, Any] = {"format": FORMAT, "format_version": FORMAT_VERSION}
         if first_frame_shape is not None:
@@ -50,8 +72,9 @@ class TrajectoryStore:
         return cls(path_or_url, group, "a", storage_options)
 
     @classmethod
-    def open(cls, path_or_url: str | Path, mode: Literal["r", "a"] = "r",
-             storage_options: dict | None = None) -> TrajectoryStore:
+    def open(
+        cls, path_or_url: str | Path, mode: Literal["r", "a"] = "r", storage_options: dict | None = None
+    ) -> TrajectoryStore:
         """Open an existing store: "r" reads its complete episodes, "a" may also append (and trims a
         torn tail left by an interrupted append, with a warning)."""
         if mode not in ("r", "a"):
@@ -61,8 +84,10 @@ class TrajectoryStore:
             raise StoreError(f"{path_or_url}: no such store (nothing at this path)")
         if not fs.exists(f"{root}/zarr.json"):
             if fs.exists(f"{root}/.zgroup"):
-                raise StoreError(f"{path_or_url}: is a Zarr v2 group, not a {FORMAT} store; "
-                                 "bring a ReplayBuffer in with `seil import-replay`")
+                raise StoreError(
+                    f"{path_or_url}: is a Zarr v2 group, not a {FORMAT} store; "
+                    "bring a ReplayBuffer in with `seil import-replay`"
+                )
             raise StoreError(f"{path_or_url}: not a Zarr store (no zarr.json)")
         try:
             root_meta = json.loads(fs.cat_file(f"{root}/zarr.json"))
@@ -70,15 +95,21 @@ class TrajectoryStore:
             raise StoreError(f"{path_or_url}: unreadable zarr.json ({e})") from None
         attrs = root_meta.get("attributes", {})
         if root_meta.get("node_type") != "group" or attrs.get("format") != FORMAT:
-            raise StoreError(f"{path_or_url}: not a {FORMAT} store (format attribute is "
-                             f"{attrs.get('format')!r}, expected {FORMAT!r})")
+            raise StoreError(
+                f"{path_or_url}: not a {FORMAT} store (format attribute is "
+                f"{attrs.get('format')!r}, expected {FORMAT!r})"
+            )
         if attrs.get("format_version") == 1:
-            raise StoreError(f"{path_or_url}: format_version 1, made before stores carried a checksum manifest "
-                             f"(version {FORMAT_VERSION}); its content cannot be verified. Re-make it (a run's "
-                             "stages re-make theirs on their own: their keys changed with the format)")
+            raise StoreError(
+                f"{path_or_url}: format_version 1, made before stores carried a checksum manifest "
+                f"(version {FORMAT_VERSION}); its content cannot be verified. Re-make it (a run's "
+                "stages re-make theirs on their own: their keys changed with the format)"
+            )
         if attrs.get("format_version") != FORMAT_VERSION:
-            raise StoreError(f"{path_or_url}: format_version {attrs.get('format_version')!r}; "
-                             f"this code reads version {FORMAT_VERSION}")
+            raise StoreError(
+                f"{path_or_url}: format_version {attrs.get('format_version')!r}; "
+                f"this code reads version {FORMAT_VERSION}"
+            )
         manifest = None
         if attrs.get("fingerprint") is not None:
             manifest = _check_manifest(str(path_or_url), fs, root, attrs)
@@ -96,8 +127,13 @@ class TrajectoryStore:
     @staticmethod
     def _create_frames(group: zarr.Group, shape: tuple[int, int, int]) -> zarr.Array:
         dt = np.dtype("uint8")
-        return group.create_array("meta/first_frame", shape=(0, *shape), chunks=(_chunk_len(shape, dt), *shape),
-                                  dtype=dt, compressors=_blosc(dt))
+        return group.create_array(
+            "meta/first_frame",
+            shape=(0, *shape),
+            chunks=(_chunk_len(shape, dt), *shape),
+            dtype=dt,
+            compressors=_blosc(dt),
+        )
 
     def _load(self) -> None:
         """Read the schema and find the committed episodes; in mode "a" trim what lies beyond them."""
@@ -125,8 +161,10 @@ class TrajectoryStore:
         n = int(np.argmin(ok)) if not ok.all() else len(ok)
         for name, arr in [*self._meta.items(), *([("first_frame", self._frames)] if self._frames is not None else [])]:
             if arr.shape[0] < n:
-                raise StoreError(f"{self._path}: meta/{name} has {arr.shape[0]} entries but meta/episode_ends "
-                                 f"commits {n} episodes; the store is corrupt (written out of order?)")
+                raise StoreError(
+                    f"{self._path}: meta/{name} has {arr.shape[0]} entries but meta/episode_ends "
+                    f"commits {n} episodes; the store is corrupt (written out of order?)"
+                )
         self._ends = raw_ends[:n].copy()
         self._metas: list[EpisodeMeta] | None = None
         if n == 0:  # a first append that never completed: its keys and frames do not bind the store
@@ -170,10 +208,12 @@ class TrajectoryStore:
                         os.unlink(os.path.join(dirpath, f))
                         partials += 1
         if max(tails, default=0) > 0 or max(step_tails, default=0) > 0:
-            warnings.warn(f"{self._path}: trimmed the torn tail of an interrupted append: dropped "
-                          f"{max(tails, default=0)} uncommitted episode(s) and {max(step_tails, default=0)} "
-                          f"step(s), {partials} temporary file(s); {n} complete episode(s) remain",
-                          stacklevel=5)  # the caller of TrajectoryStore.open
+            warnings.warn(
+                f"{self._path}: trimmed the torn tail of an interrupted append: dropped "
+                f"{max(tails, default=0)} uncommitted episode(s) and {max(step_tails, default=0)} "
+                f"step(s), {partials} temporary file(s); {n} complete episode(s) remain",
+                stacklevel=5,
+            )  # the caller of TrajectoryStore.open
 
     # ---------------------------------------------------------------- properties
     @property
@@ -215,13 +255,17 @@ class TrajectoryStore:
     def append_many(self, episodes: Iterable[Episode]) -> list[int]:
         """Add several episodes in one write per array (faster for many short ones); all or none."""
         eps = list(episodes)
-        return self._append_many(eps, [f"{self._path}: episode {len(self) + j} (being appended)" for j in range(len(eps))])
+        return self._append_many(
+            eps, [f"{self._path}: episode {len(self) + j} (being appended)" for j in range(len(eps))]
+        )
 
     def _append_many(self, episodes: list[Episode], wheres: list[str]) -> list[int]:
         self._check_writable("append to")
         if self._fingerprint is not None:
-            raise StoreError(f"{self._path}: is finalized (fingerprint {self._fingerprint}); it takes no more "
-                             "episodes, write a new store (concat) instead")
+            raise StoreError(
+                f"{self._path}: is finalized (fingerprint {self._fingerprint}); it takes no more "
+                "episodes, write a new store (concat) instead"
+            )
         if not episodes:
             return []
         schema = self._schema
@@ -239,8 +283,10 @@ class TrajectoryStore:
                 self._start_schema(checked[0][0], checked[0][2])
             _append_rows([(self._data[k], start, np.concatenate([d[k] for d, _, _ in checked])) for k in schema])
             columns = zip(*(_encode(m, w).values() for (_, m, _), w in zip(checked, wheres)))
-            rows = [(self._meta[name], n, np.array(values, dtype=object if dtype == "str" else dtype))
-                    for (name, (dtype, _)), values in zip(_COLUMNS.items(), columns)]
+            rows = [
+                (self._meta[name], n, np.array(values, dtype=object if dtype == "str" else dtype))
+                for (name, (dtype, _)), values in zip(_COLUMNS.items(), columns)
+            ]
             if frames:
                 rows.append((self._frames, n, np.stack([f for _, _, f in checked])))
             _append_rows(rows)
@@ -256,9 +302,14 @@ class TrajectoryStore:
     def _start_schema(self, data: dict[str, np.ndarray], frame: np.ndarray | None) -> None:
         g = self._group
         for k, x in data.items():
-            self._data[k] = g.create_array(f"data/{k}", shape=(0, *x.shape[1:]), overwrite=True,
-                                           chunks=(_chunk_len(x.shape[1:], x.dtype), *x.shape[1:]),
-                                           dtype=x.dtype, compressors=_blosc(x.dtype))
+            self._data[k] = g.create_array(
+                f"data/{k}",
+                shape=(0, *x.shape[1:]),
+                overwrite=True,
+                chunks=(_chunk_len(x.shape[1:], x.dtype), *x.shape[1:]),
+                dtype=x.dtype,
+                compressors=_blosc(x.dtype),
+            )
         if frame is not None and self._frames is None:
             self._frames = self._create_frames(g, frame.shape)
         self._schema = {k: (x.shape[1:], x.dtype) for k, x in data.items()}
@@ -298,8 +349,11 @@ class TrajectoryStore:
         frames = _BlockReader(self._frames, len(self)) if self._frames is not None else None
         for i in idx:
             start, stop = (int(self._ends[i - 1]) if i else 0), int(self._ends[i])
-            yield Episode(data={k: r.read(start, stop) for k, r in readers.items()}, meta=metas[i].model_copy(),
-                          first_frame=frames.read(i, i + 1)[0] if frames is not None else None)
+            yield Episode(
+                data={k: r.read(start, stop) for k, r in readers.items()},
+                meta=metas[i].model_copy(),
+                first_frame=frames.read(i, i + 1)[0] if frames is not None else None,
+            )
 
     def read_key(self, key: str) -> np.ndarray:
         """All steps of one data key (e.g. to load a dataset into memory); split with episode_ends."""
@@ -310,8 +364,14 @@ class TrajectoryStore:
     def first_frames(self) -> np.ndarray | None:
         return self._frames[: len(self)] if self._frames is not None else None
 
-    def select(self, *, task: int | str | None = None, source: str | None = None,
-               success: bool | None = None, round: int | None = None) -> list[int]:
+    def select(
+        self,
+        *,
+        task: int | str | None = None,
+        source: str | None = None,
+        success: bool | None = None,
+        round: int | None = None,
+    ) -> list[int]:
         """Indices of the episodes matching every given filter (task: index or name)."""
         out = []
         for i, m in enumerate(self.metas()):
@@ -332,8 +392,10 @@ class TrajectoryStore:
         idx = [self._index(i) for i in indices]
         vals = np.asarray(values, dtype=np.float64)
         if vals.shape != (len(idx),) or not np.isfinite(vals).all():
-            raise StoreError(f"{self._path}: set_confidence needs one finite value per index; got "
-                             f"{len(idx)} indices and values of shape {vals.shape}")
+            raise StoreError(
+                f"{self._path}: set_confidence needs one finite value per index; got "
+                f"{len(idx)} indices and values of shape {vals.shape}"
+            )
         was_final = self._fingerprint is not None
         if was_final:
             self.check()  # a damaged store is not re-finished (that would bless the damage)
@@ -359,6 +421,7 @@ class TrajectoryStore:
             self._group.attrs["fingerprint"] = fp  # last: the store is finished from here on
             self._fingerprint, self._manifest = fp, manifest
         return self._fingerprint
+
     def _scan(self) -> dict:
         """The manifest of the store's files as they are now: each one's size and digest."""
         return _scan_files(self._path, self._so, len(self), self.n_steps, self._arrays())
@@ -411,14 +474,19 @@ class TrajectoryStore:
         for t, row in tasks.items():
             row["name"] = next(m.task_name for m in metas if m.task_index == t)
         return {
-            "path": self._path, "format_version": FORMAT_VERSION, "episodes": len(self), "steps": self.n_steps,
+            "path": self._path,
+            "format_version": FORMAT_VERSION,
+            "episodes": len(self),
+            "steps": self.n_steps,
             "successes": sum(m.success for m in metas),
             "scored": sum(m.confidence is not None for m in metas),
             "per_task": {str(t): row for t, row in tasks.items()},
             "per_source": tally(lambda m: m.source),
             "per_round": {str(r): row for r, row in tally(lambda m: m.round).items()},
-            "keys": {k: {"shape": list(s), "dtype": str(d), "chunk_steps": self._data[k].chunks[0]}
-                     for k, (s, d) in self.keys.items()},
+            "keys": {
+                k: {"shape": list(s), "dtype": str(d), "chunk_steps": self._data[k].chunks[0]}
+                for k, (s, d) in self.keys.items()
+            },
             "first_frame_shape": list(self.first_frame_shape) if self.first_frame_shape else None,
             "bytes_on_disk": int(fs.du(root, total=True)),
             "fingerprint": self._fingerprint,
@@ -430,8 +498,10 @@ def open_checked(path_or_url: str | Path, fingerprint: str, storage_options: dic
     """Open a finished store read-only and check it is exactly the one a fingerprint was taken of."""
     store = TrajectoryStore.open(path_or_url, "r", storage_options)
     if store.fingerprint != fingerprint:
-        raise StoreError(f"{path_or_url}: fingerprint is {store.fingerprint}, expected {fingerprint} "
-                         "(deleted, overwritten or not finished)")
+        raise StoreError(
+            f"{path_or_url}: fingerprint is {store.fingerprint}, expected {fingerprint} "
+            "(deleted, overwritten or not finished)"
+        )
     store.check()
     return store
 
@@ -441,7 +511,9 @@ def open_finished(path_or_url: str | Path, storage_options: dict | None = None) 
     be finished, so that every byte read is checked against its checksum manifest."""
     store = TrajectoryStore.open(path_or_url, "r", storage_options)
     if store.fingerprint is None:
-        raise StoreError(f"{path_or_url}: not finished (no checksum manifest: its writer has not finalized it, "
-                         "or stopped before it did), so its content cannot be verified and it is not read. "
-                         "Let its writer finish, or finish it yourself: TrajectoryStore.open(path, 'a').finalize()")
+        raise StoreError(
+            f"{path_or_url}: not finished (no checksum manifest: its writer has not finalized it, "
+            "or stopped before it did), so its content cannot be verified and it is not read. "
+            "Let its writer finish, or finish it yourself: TrajectoryStore.open(path, 'a').finalize()"
+        )
     return store
