@@ -201,6 +201,20 @@ def _side_by_side_workers(cfg: RunConfig) -> int:
 _PROGRESS: contextvars.ContextVar = contextvars.ContextVar("seil_stage_progress", default=None)
 
 
+@contextlib.contextmanager
+def _stage_progress(label: str):
+    """The running stage's reporters, for `_progress`, while its body runs. A module-level function
+    that stage_task calls rather than touching `_PROGRESS` itself: a stage task shipped to a Dask
+    worker is pickled by value with the globals it names, and a ContextVar cannot be pickled."""
+    reporters = _reporting.StageProgress(label)
+    token = _PROGRESS.set(reporters)
+    try:
+        yield reporters
+    finally:
+        _PROGRESS.reset(token)
+        reporters.close()
+
+
 def _progress(unit: str, what: str = ""):
     """The progress hook of a core call in the running stage: done/total (and successes, or the
     loss) on the terminal line, the stage task's progress artifact and its log (flows/progress.py);
@@ -285,13 +299,10 @@ def stage_task(
     else:
         say(f"{label or stage_name}: started")
         _RUNNING[threading.get_ident()] = label or stage_name
-        reporters = _reporting.StageProgress(label or stage_name)
-        token = _PROGRESS.set(reporters)
         try:
-            info = stage.body(cfg, out, **params, **inputs)
+            with _stage_progress(label or stage_name):
+                info = stage.body(cfg, out, **params, **inputs)
         finally:
-            _PROGRESS.reset(token)
-            reporters.close()
             _RUNNING.pop(threading.get_ident(), None)
         artifact = make_artifact(stage.kind, out, started, time.perf_counter() - t0, **info)
         say(f"{label or stage_name}: done in {artifact.seconds:.0f} s" + (f" {info}" if info else ""))
