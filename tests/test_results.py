@@ -29,8 +29,19 @@ def _table_rows(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.startswith("|") and not line.startswith("|---")]
 
 
+INTERVAL_RUNS = ("cpu-table1-*-seil-seed*", "cpu-control-*-control-seed*")  # the globs the READMEs quote
+
+
 def _reported() -> set[str]:
-    return {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
+    """Every line of a committed report, and of results/intervals.py's tables of the committed records."""
+    import subprocess
+    import sys
+
+    lines = {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
+    for runs in INTERVAL_RUNS:
+        cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs]
+        lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
+    return lines
 
 
 def test_readme_results_tables_come_from_committed_reports():
@@ -47,7 +58,9 @@ def test_results_readme_tables_come_from_committed_reports():
     """results/README.md: every table line that reports a success rate is a line of a committed
     report (its other tables, such as the scale against the paper, quote no result)."""
     rows = [
-        line for line in _table_rows((REPO / "results" / "README.md").read_text()) if "(3)" in line or "(1)" in line
+        line
+        for line in _table_rows((REPO / "results" / "README.md").read_text())
+        if "(3)" in line or "(1)" in line or " ep.) " in line
     ]
     assert len(rows) > 10, "no result tables in results/README.md"
     stray = [line for line in rows if line not in _reported()]
