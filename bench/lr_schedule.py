@@ -22,6 +22,7 @@ from pathlib import Path  # noqa: E402
 import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import yaml  # noqa: E402
 
+from seil_core.config import RunConfig  # noqa: E402
 from seil_core.evaluate import evaluate  # noqa: E402
 from seil_core.policy import read_checkpoint  # noqa: E402
 from seil_core.train import train  # noqa: E402
@@ -35,8 +36,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("bench/out/lr_schedule"))
     args = ap.parse_args()
-    cfg = yaml.safe_load((args.run_dir / "config.yaml").read_text())
-    steps = cfg["train_steps"]
+    cfg = RunConfig.model_validate(yaml.safe_load((args.run_dir / "config.yaml").read_text()))
+    steps = cfg.policy.train_steps
     own = args.run_dir / "round-001" / "policy" / f"checkpoint-{steps}.pt"
     if not own.exists():
         sys.exit(f"error: {own} missing: {args.run_dir} has no finished round 1")
@@ -47,13 +48,13 @@ def main() -> None:
     retrained = train(
         args.run_dir / "round-000" / "pool.zarr",
         out / other,
-        preset=cfg["preset"],
+        preset=cfg.policy.preset,
         steps=steps,
-        seed=cfg["seed"] + 1,
+        seed=cfg.seed + 1,
         resume=True,
         progress=True,
         threads=1,
-        overrides={"obs_mode": cfg["obs"], "ema_decay": cfg["ema_decay"], "lr_schedule": other},
+        overrides={"obs_mode": cfg.obs, "ema_decay": cfg.policy.ema_decay, "lr_schedule": other},
     )
     print(f"retrained with {other} lr in {time.time() - t0:.0f} s: {retrained}", flush=True)
     results = {}
@@ -62,13 +63,13 @@ def main() -> None:
             t0 = time.time()
             r = evaluate(
                 ckpt,
-                cfg["suite"],
+                cfg.suite,
                 ema=model == "ema",
-                tasks=cfg["tasks"],
+                tasks=cfg.tasks,
                 episodes=args.episodes,
                 workers=args.workers,
-                seed=cfg["seed"],
-                horizon=cfg["horizon"],
+                seed=cfg.seed,
+                horizon=cfg.horizon,
             )
             results[f"{name} {model}"] = {
                 "success_rate": r["mean_success_rate"],

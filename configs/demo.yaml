@@ -3,24 +3,31 @@
 # 4 libero_object tasks, 1 scripted demo each, state observations, the cpu preset.
 suite: libero_object
 tasks: [0, 1, 2, 3]
-shots: 1
 obs: state
-preset: cpu
-train_steps: 2000
-rounds: 1
-patience: 2
-rollouts_per_model: 6
-k: 5
-scheme: ascending
-eaug: true
-eaug_magnitude: 0.03
-maug: true
-use_selector: true
-selector_variant: image
-selector_epochs: 30
-eval_episodes: 6
 # OpenVLA's libero_object limit is 280 steps; the scripted demos take ~150-250. The paper-protocol
 # configs keep LIBERO's 600.
 horizon: 300
 seed: 0
 workers: 2
+demos:
+  shots: 1
+policy:
+  preset: cpu
+  train_steps: 2000
+evolution:
+  rounds: 1
+  patience: 2
+rollout:
+  per_model: 6
+  eaug: true
+  eaug_magnitude: 0.03
+  maug: true
+selector:
+  enabled: true
+  variant: image
+  epochs: 30
+selection:
+  k: 5
+  scheme: ascending
+eval:
+  episodes: 6

@@ -18,11 +18,11 @@ deployments:
     parameters:
       name: nightly
       root: artifacts
-      config:
+      config:                  # a run config (seil_core/config.py), sections nested
         suite: libero_object
-        shots: 1
-        preset: cpu
         obs: state
+        demos: {shots: 1}
+        policy: {preset: cpu}
     work_pool:
       name: seil
       job_variables:

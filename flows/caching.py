@@ -26,7 +26,6 @@ import ast
 import hashlib
 import inspect
 import json
-import os
 import textwrap
 import types
 from collections.abc import Callable, Iterable, Iterator
@@ -39,6 +38,7 @@ import pydantic
 from prefect.cache_policies import CachePolicy
 
 from seil_core.artifacts import write_json
+from seil_core.store import atomic_output
 
 Kind = Literal["store", "checkpoint", "selector", "json"]
 
@@ -432,14 +432,11 @@ def copy_artifact(src: Artifact, out: str | Path, started: float, seconds: float
     import shutil
 
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.copy{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp) if tmp.is_dir() else tmp.unlink()
-    if Path(src.path).is_dir():
-        shutil.copytree(src.path, tmp)
-    else:
-        shutil.copy2(src.path, tmp)
-    os.replace(tmp, out)
+    with atomic_output(out) as tmp:
+        if Path(src.path).is_dir():
+            shutil.copytree(src.path, tmp)
+        else:
+            shutil.copy2(src.path, tmp)
     fp = fingerprint_of(src.kind, out)
     if fp != src.fingerprint:
         raise RuntimeError(f"copy of {src.path} to {out} changed its fingerprint ({src.fingerprint} -> {fp})")

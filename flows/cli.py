@@ -14,6 +14,7 @@ import json
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -736,6 +737,17 @@ def report_cmd(
 
 
 def main() -> None:
+    # A deprecation the user can act on (a config's flat field names) is one line on stderr, as
+    # every other notice of this CLI; other warnings keep Python's format.
+    default_show = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, FutureWarning):
+            typer.echo(f"warning: {message}", err=True)
+        else:
+            default_show(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
     app()
 
 

@@ -208,12 +208,12 @@ def _round(
     per_task = per_task_of("official")
     per_task_perturbed = per_task_of("perturbed") if sr_perturbed else None
     history = [*history, sr["base"]]
-    stop = round_index >= cfg.rounds or saturated(history, cfg.patience)
+    stop = round_index >= cfg.evolution.rounds or saturated(history, cfg.evolution.patience)
     next_pool = None
-    if not stop and not cfg.grow_pool:  # the control: the next round retrains the same pool
+    if not stop and not cfg.evolution.grow_pool:  # the control: the next round retrains the same pool
         next_pool = pool
     elif not stop:
-        models = MODELS if cfg.maug else ("base",)
+        models = MODELS if cfg.rollout.maug else ("base",)
         records = {
             m: run_stage(
                 "record",
@@ -291,7 +291,7 @@ def evolve(
     artifacts = ArtifactRoot(root if "://" in root else str(Path(root).resolve()))
     run_dir = Path(artifacts.run_dir(name))
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(config.model_dump(), sort_keys=False))
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config.dump(), sort_keys=False))
     # Outputs are shared across runs of this root through its stage index (flows/caching.py).
     index = artifacts.path("stage-index") if artifacts.is_local else None
     with interrupt_stages_on_exit():  # a stop must not wait for the stages running in the threads
@@ -313,7 +313,7 @@ def _evolve(
     )
     stages["expert-demos"] = _stage_record(demos, cached)
     selector = None
-    if config.use_selector and config.rounds > 0 and config.grow_pool:
+    if config.selector.enabled and config.evolution.rounds > 0 and config.evolution.grow_pool:
         selector, cached = _result(
             run_stage(
                 "train-selector",
@@ -328,7 +328,7 @@ def _evolve(
 
     pool, history, rounds = demos, [], []
     with dask_cluster(dask_address, dask_local) as address:
-        for round_index in range(config.rounds + 1):
+        for round_index in range(config.evolution.rounds + 1):
             result = round_flow.with_options(
                 flow_run_name=f"{name}-round-{round_index:03d}", task_runner=round_task_runner(address)
             )(config, str(run_dir), round_index, pool, selector, history, index)
@@ -341,7 +341,7 @@ def _evolve(
     summary = {
         "name": name,
         "run_dir": str(run_dir),
-        "config": config.model_dump(),
+        "config": config.dump(),
         "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
         "run_stages": stages,
         "started": t0,

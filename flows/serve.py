@@ -125,7 +125,7 @@ def deployments(default_config: RunConfig, cron: str | None = None, root: str = 
 
     if "://" not in root:
         root = str(Path(root).resolve())
-    evolve_params = {"config": default_config.model_dump(), "name": "ui-demo", "root": root}
+    evolve_params = {"config": default_config.dump(), "name": "ui-demo", "root": root}
     return [
         evolve.to_deployment(
             name="evolve",

@@ -12,7 +12,6 @@ import contextlib
 import contextvars
 import ctypes
 import hashlib
-import json
 import shutil
 import threading
 import time
@@ -40,6 +39,7 @@ from flows.caching import (
     valid_output,
     write_manifest,
 )
+from seil_core.artifacts import write_json
 from seil_core.config import RunConfig
 
 
@@ -48,22 +48,22 @@ def demos_body(cfg: RunConfig, out: str) -> dict:
     """Round 0's pool: the user's demo store (copied, so the run owns it) or scripted experts'."""
     from seil_core.store import open_finished, write_subset
 
-    if cfg.demos:
-        src = open_finished(cfg.demos)
+    if cfg.demos.store:
+        src = open_finished(cfg.demos.store)
         indices = [
             i
             for i, m in enumerate(src.metas())
             if m.source == "expert" and m.success and (cfg.tasks is None or m.task_index in cfg.tasks)
         ]
         if not indices:
-            raise ValueError(f"{cfg.demos}: no successful expert episodes for tasks {cfg.tasks or 'all'}")
+            raise ValueError(f"{cfg.demos.store}: no successful expert episodes for tasks {cfg.tasks or 'all'}")
         store = write_subset(src, indices, out)
     else:
         from seil_core.demos import generate_demos
 
         store = generate_demos(
             cfg.suite,
-            cfg.shots,
+            cfg.demos.shots,
             out,
             tasks=cfg.tasks,
             obs=cfg.obs,
@@ -81,12 +81,12 @@ def train_body(cfg: RunConfig, out: str, pool: Artifact, round: int) -> dict:
     ckpt = train(
         pool.path,
         out,
-        preset=cfg.preset,
-        steps=cfg.train_steps,
+        preset=cfg.policy.preset,
+        steps=cfg.policy.train_steps,
         seed=cfg.seed + round,
         resume=True,
         progress=_progress("steps") or False,
-        overrides={"obs_mode": cfg.obs, "ema_decay": cfg.ema_decay},
+        overrides={"obs_mode": cfg.obs, "ema_decay": cfg.policy.ema_decay},
         threads=None if cfg.workers > 2 else 1,
     )
     return {"checkpoint": str(ckpt)}
@@ -101,10 +101,10 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
         cfg.suite,
         ema=model == "ema",
         tasks=cfg.tasks,
-        episodes=cfg.rollouts_per_model,
-        eaug=EAug(magnitude=cfg.eaug_magnitude) if cfg.eaug else None,
+        episodes=cfg.rollout.per_model,
+        eaug=EAug(magnitude=cfg.rollout.eaug_magnitude) if cfg.rollout.eaug else None,
         round=round,
-        workers=_side_by_side_workers(cfg) if cfg.maug else cfg.workers,
+        workers=_side_by_side_workers(cfg) if cfg.rollout.maug else cfg.workers,
         seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
         out=out,
         horizon=cfg.horizon,
@@ -119,7 +119,7 @@ def selector_body(cfg: RunConfig, out: str, demos: Artifact) -> dict:
     from seil_core.selector import SelectorConfig, train_selector
 
     train_selector(
-        demos.path, out, SelectorConfig(variant=cfg.selector_variant, epochs=cfg.selector_epochs, seed=cfg.seed)
+        demos.path, out, SelectorConfig(variant=cfg.selector.variant, epochs=cfg.selector.epochs, seed=cfg.seed)
     )
     return {}
 
@@ -141,7 +141,7 @@ def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None,
         from seil_core.selector import score
 
         scored = score(selector.path, rd.path, work / "scored.zarr")
-        store = select(scored.path, out, k=cfg.k, scheme=cfg.scheme, seed=cfg.seed + round)
+        store = select(scored.path, out, k=cfg.selection.k, scheme=cfg.selection.scheme, seed=cfg.seed + round)
     shutil.rmtree(work, ignore_errors=True)
     return {"selected": len(store)}
 
@@ -154,21 +154,21 @@ def merge_body(cfg: RunConfig, out: str, pool: Artifact, selected: Artifact) -> 
 
 
 def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int) -> dict:
-    """LIBERO's protocol on the official initial states; with `eval_eaug_magnitude` also the
+    """LIBERO's protocol on the official initial states; with `eval.eaug_magnitude` also the
     robustness view (official states plus offsets)."""
     from envs.eaug import EAug
     from seil_core.evaluate import evaluate
 
     views = {"official": None}
-    if cfg.eval_eaug_magnitude > 0:
-        views["perturbed"] = EAug(magnitude=cfg.eval_eaug_magnitude)
+    if cfg.eval.eaug_magnitude > 0:
+        views["perturbed"] = EAug(magnitude=cfg.eval.eaug_magnitude)
     result = {
         view: evaluate(
             _checkpoint(policy),
             cfg.suite,
             ema=model == "ema",
             tasks=cfg.tasks,
-            episodes=cfg.eval_episodes,
+            episodes=cfg.eval.episodes,
             eaug=eaug,
             workers=_side_by_side_workers(cfg),
             seed=cfg.seed,
@@ -177,9 +177,7 @@ def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int
         )
         for view, eaug in views.items()
     }
-    tmp = Path(out).with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    tmp.replace(out)
+    write_json(out, result)
     return {view: round_sr(r["mean_success_rate"]) for view, r in result.items()}
 
 
@@ -226,7 +224,10 @@ def _progress(unit: str, what: str = ""):
 
 @dataclass(frozen=True)
 class Stage:
-    """One stage: its body, the kind of artifact it makes and the RunConfig fields it uses.
+    """One stage: its body, the kind of artifact it makes and the parts of the RunConfig it uses:
+    top-level `scope` fields (suite, tasks, obs, seed, horizon) and whole `sections`, whose dumps
+    (less their scheduling fields, `Section.key_dump`) go into its cache key. `workers` is in no key:
+    it says how many processes compute a stage, never what it computes.
 
     Its cache key's code part is derived from the code, not listed here: `code` hashes the body's
     source, the helpers of flows/stages.py it names (recursively) and every project module it
@@ -236,7 +237,12 @@ class Stage:
     name: str
     kind: Kind
     body: Callable[..., dict]
-    fields: tuple[str, ...]  # the RunConfig fields it uses (its cache key)
+    scope: tuple[str, ...]  # top-level RunConfig fields it uses
+    sections: tuple[str, ...]  # RunConfig sections it uses
+
+    def config_key(self, cfg: RunConfig) -> dict[str, Any]:
+        """The config part of the stage's cache key."""
+        return {f: getattr(cfg, f) for f in self.scope} | {s: getattr(cfg, s).key_dump() for s in self.sections}
 
     @property
     def modules(self) -> tuple[str, ...]:
@@ -249,19 +255,18 @@ class Stage:
         return code_hash(self.body)
 
 
-_EAUG = ("eaug", "eaug_magnitude")
+_SIM = ("suite", "tasks", "seed", "horizon")  # what a stage that steps the simulator also depends on
 STAGES = {
     s.name: s
     for s in [
-        Stage("expert-demos", "store", demos_body, ("suite", "tasks", "shots", "demos", "obs", "seed")),
-        Stage("train-policy", "checkpoint", train_body, ("preset", "train_steps", "seed", "obs", "ema_decay")),
-        Stage("record", "store", record_body, ("suite", "tasks", "rollouts_per_model", *_EAUG, "seed", "horizon")),
-        Stage("train-selector", "selector", selector_body, ("selector_variant", "selector_epochs", "seed")),
-        Stage("select", "store", select_body, ("use_selector", "k", "scheme", "seed")),
-        Stage("merge-pool", "store", merge_body, ()),
-        Stage(
-            "evaluate", "json", eval_body, ("suite", "tasks", "eval_episodes", "eval_eaug_magnitude", "seed", "horizon")
-        ),
+        Stage("expert-demos", "store", demos_body, ("suite", "tasks", "obs", "seed"), ("demos",)),
+        Stage("train-policy", "checkpoint", train_body, ("obs", "seed"), ("policy",)),
+        Stage("record", "store", record_body, _SIM, ("rollout",)),
+        Stage("train-selector", "selector", selector_body, ("seed",), ("selector",)),
+        # Whether the selector scores is its input (an artifact or None), already in the key.
+        Stage("select", "store", select_body, ("seed",), ("selection",)),
+        Stage("merge-pool", "store", merge_body, (), ()),
+        Stage("evaluate", "json", eval_body, _SIM, ("eval",)),
     ]
 }
 
@@ -392,7 +397,7 @@ def run_stage(
     stage = STAGES[stage_name]
     params = params or {}
     inputs = inputs or {}
-    config = {f: getattr(cfg, f) for f in stage.fields} | {"params": params}
+    config = stage.config_key(cfg) | {"params": params}
     key = stage_key(stage_name, stage.code, config, inputs)
     fresh = valid_output(out, key) is None
     options: dict[str, Any] = {"name": stage_name, "task_run_name": label, "refresh_cache": fresh}

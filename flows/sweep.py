@@ -20,18 +20,25 @@ import itertools
 import json
 import shutil
 import time
+import warnings
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import pydantic
-import yaml
 from prefect import flow, get_run_logger
 
 from flows.stages import say, stages_code
 from seil_core.artifacts import ArtifactRoot, write_json
-from seil_core.config import ConfigError, RunConfig, _load_yaml, format_validation_error
-
-Suite = Literal["libero_spatial", "libero_object", "libero_goal", "libero_10"]
+from seil_core.config import (
+    ConfigError,
+    RunConfig,
+    Suite,
+    format_validation_error,
+    load_yaml,
+    merge,
+    nest,
+    read_mapping,
+)
 
 
 class SweepConfig(pydantic.BaseModel):
@@ -40,7 +47,9 @@ class SweepConfig(pydantic.BaseModel):
     model_config = pydantic.ConfigDict(extra="forbid")
 
     base: str = pydantic.Field(..., description="Run config every run starts from (path, relative to the sweep file).")
-    run: dict[str, Any] = pydantic.Field({}, description="RunConfig fields set for every run of the sweep.")
+    run: dict[str, Any] = pydantic.Field(
+        {}, description="RunConfig fields (sections nested: `rollout: {per_model: 10}`) set for every run."
+    )
     suites: list[Suite] | None = pydantic.Field(None, description="Suites; null: the base config's.")
     shots: list[int] | None = pydantic.Field(None, description="Expert demos per task; null: the base config's.")
     seeds: list[int] = pydantic.Field([0], min_length=1, description="Seeds (each run's `seed`).")
@@ -75,23 +84,23 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, list[SweepRun]]:
     """The sweep at `path` and its runs, every run config validated (an error names the file, the
     row and the field)."""
     path = Path(path)
-    raw = _load_yaml(path, seen=())
+    raw = read_mapping(path)
     try:
         sweep = SweepConfig.model_validate(raw)
     except pydantic.ValidationError as e:
         raise ConfigError(f"{path}: {format_validation_error(e)}") from e
     base_path = path.parent / sweep.base
-    base = _load_yaml(base_path, seen=())
+    base = load_yaml(base_path)
     try:
-        base_cfg = RunConfig.model_validate({**base, **sweep.run})
+        base_cfg = RunConfig.model_validate(merge(base, _nested(f"{path}: run", sweep.run)))
     except pydantic.ValidationError as e:
         raise ConfigError(f"{path}: base {base_path} with `run`: {format_validation_error(e)}") from e
     rows = {name: _row_overrides(path, name, row) for name, row in sweep.rows.items()}
     runs = []
     for seed, suite, shots, (row, overrides) in itertools.product(
-        sweep.seeds, sweep.suites or [base_cfg.suite], sweep.shots or [base_cfg.shots], rows.items()
+        sweep.seeds, sweep.suites or [base_cfg.suite], sweep.shots or [base_cfg.demos.shots], rows.items()
     ):
-        fields = {**base, **sweep.run, **overrides, "suite": suite, "shots": shots, "seed": seed}
+        fields = merge(base, sweep.run, overrides, {"suite": suite, "demos": {"shots": shots}, "seed": seed})
         try:
             cfg = RunConfig.model_validate(fields)
         except pydantic.ValidationError as e:
@@ -113,15 +122,28 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, list[SweepRun]]:
 
 def _row_overrides(sweep_path: Path, name: str, row: str | dict) -> dict:
     if isinstance(row, dict):
-        return row
+        return _nested(f"{sweep_path}: row {name!r}", row)
     f = sweep_path.parent / row
     if not f.is_file():
         raise ConfigError(f"{sweep_path}: row {name!r}: no such config file {f}")
-    raw = yaml.safe_load(f.read_text()) or {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{f}: expected a mapping of fields, got {type(raw).__name__}")
+    raw = read_mapping(f)
     raw.pop("extends", None)
-    return raw
+    return _nested(str(f), raw)
+
+
+def _nested(where: str, fields: dict) -> dict:
+    """Overrides with flat fields moved into their sections, warning where they were written flat."""
+    try:
+        own, moved = nest(fields)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    if moved:
+        warnings.warn(
+            f"{where}: flat config fields are deprecated, use the sections: {', '.join(moved)}",
+            FutureWarning,
+            stacklevel=3,
+        )
+    return own
 
 
 def sweep_name(path: str | Path) -> str:

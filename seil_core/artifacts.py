@@ -28,14 +28,13 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import re
 from pathlib import Path
 from typing import Any, Literal
 
 import fsspec
 
-from seil_core.store import StoreError, TrajectoryStore, _is_local, _local
+from seil_core.store import StoreError, TrajectoryStore, _is_local, _local, atomic_output
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
@@ -44,10 +43,9 @@ def write_json(path: str | Path, data: Any, *, indent: int | None = 1) -> Path:
     """`data` as JSON at the local `path`, written beside it and moved into place: a reader (or a
     crash) never sees half a file. Values JSON does not know (paths, datetimes) are written as str."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=indent, default=str) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps(data, indent=indent, default=str) + "\n"
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(text)
     return path
 
 

@@ -1,83 +1,193 @@
-"""One run's configuration: every knob of a SEIL evolution, defined once, with its unit and default.
+"""One run's configuration: every knob of a SEIL evolution, defined once, with its unit and bounds.
 
 Loaded from YAML (`configs/*.yaml`); the same model is the Prefect deployment's parameter form.
-Defaults are the paper's where the hardware allows (seil-method.md); `configs/demo.yaml` is the
-small CPU run of the README.
+Defaults are the paper's where the hardware allows; `configs/demo.yaml` is the README's small CPU
+run. The run's scope sits at the top (suite, tasks, observations, horizon, seed, workers); every
+stage's knobs live in one section, and a stage's cache key takes the dumps of its sections
+(`flows/stages.py`, `Stage.sections`):
+
+    demos      round 0's pool: expert demos per task, or your own store
+    policy     the policy's preset, optimizer steps and EMA decay (M_aug's tau)
+    evolution  how many rounds, when to stop, whether the pool grows (the control)
+    rollout    rollouts per task per model, E_aug and M_aug
+    selector   the trajectory selector (on/off, input variant, epochs)
+    selection  how many recorded demos per task join the pool, and in which order
+    eval       evaluation episodes per task and the perturbed view
+
+Files written before the sections (flat fields: `shots`, `k`, `eval_episodes`, ...) still load: each
+flat field is moved to its section, and `from_yaml` warns naming the file and the new names.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import pydantic
 import yaml
 
+from envs.suites import SUITES
 from seil_core.errors import SeilError
 
+Suite = Literal[SUITES]  # the four LIBERO suites, listed once (envs/suites.py)
 
-class RunConfig(pydantic.BaseModel):
-    """A SEIL evolution: round 0 trains on the expert demos, rounds 1.. evolve the pool."""
 
-    model_config = pydantic.ConfigDict(extra="forbid")
+def _schedule(**kw) -> dict:
+    """A field that decides which stages run or how many processes they use, never what a stage
+    computes: left out of the section's key dump (`Section.key_dump`)."""
+    return {"json_schema_extra": {"schedule": True}, **kw}
 
-    suite: Literal["libero_spatial", "libero_object", "libero_goal", "libero_10"] = pydantic.Field(
-        "libero_object", description="LIBERO suite the run trains and evaluates on."
-    )
-    tasks: list[int] | None = pydantic.Field(None, description="Task indices of the suite (0-9); null: all ten.")
+
+class Section(pydantic.BaseModel):
+    """One section of a RunConfig: the knobs of one part of the method."""
+
+    model_config = pydantic.ConfigDict(extra="forbid", frozen=True)
+
+    def key_dump(self) -> dict[str, Any]:
+        """What goes into the cache key of a stage that uses this section: every field except the
+        scheduling ones (`_schedule`)."""
+        return self.model_dump(
+            mode="json",
+            exclude={n for n, f in type(self).model_fields.items() if (f.json_schema_extra or {}).get("schedule")},
+        )
+
+
+class DemosSection(Section):
+    """Round 0's pool: the expert demonstrations (the paper's recorded expert demos, N per task)."""
+
     shots: int = pydantic.Field(1, ge=1, le=50, description="Expert demos per task (the paper's N: 1, 2, 4, 8).")
-    demos: str | None = pydantic.Field(
+    store: str | None = pydantic.Field(
         None,
         description="An existing expert demo store (your own few-shot data); null: scripted experts make "
         "`shots` per task.",
     )
-    obs: Literal["state", "rgb"] = pydantic.Field(
-        "state", description="Policy observations: proprio + object poses, or cameras + proprio."
-    )
+
+
+class PolicySection(Section):
+    """The policy (BAKU) and its training; every other PolicyConfig field comes from the preset."""
+
     preset: Literal["cpu", "paper"] = pydantic.Field(
         "cpu", description="Policy size and training settings: 'paper' is BAKU's, 'cpu' fits a 2-core CPU."
     )
     train_steps: int | None = pydantic.Field(
         None, ge=1, description="Optimizer steps per round; null: the preset's default."
     )
+    ema_decay: float = pydantic.Field(0.999, gt=0, lt=1, description="EMA decay tau per step (paper: 0.999).")
+
+
+class EvolutionSection(Section):
+    """The rounds: round 0 trains on the expert demos, rounds 1.. on the grown pool."""
+
     rounds: int = pydantic.Field(
-        5, ge=0, le=50, description="Most evolution rounds after round 0 (the paper ablates up to 5)."
+        5, ge=0, le=50, description="Most evolution rounds after round 0 (the paper ablates up to 5).", **_schedule()
     )
     patience: int = pydantic.Field(
-        2, ge=1, description="Stop when the mean success rate has not improved for this many rounds (saturation)."
+        2,
+        ge=1,
+        description="Stop when the mean success rate has not improved for this many rounds (saturation).",
+        **_schedule(),
     )
-    rollouts_per_model: int = pydantic.Field(25, ge=1, description="Rollouts per task per model per round (paper: 25).")
-    k: int = pydantic.Field(15, ge=1, description="Recorded demos selected per task per round (paper: 15).")
-    scheme: Literal["uniform", "descending", "ascending", "mixed"] = pydantic.Field(
-        "ascending", description="Selection order by selector confidence (paper: ascending, lowest first)."
-    )
-    eaug: bool = pydantic.Field(True, description="E_aug: perturb initial object positions in rollouts.")
-    eaug_magnitude: float = pydantic.Field(
-        0.03, gt=0, le=0.2, description="E_aug offset bound in metres (max |dx|, |dy|)."
-    )
-    maug: bool = pydantic.Field(True, description="M_aug: the EMA model rolls out beside the base model.")
-    ema_decay: float = pydantic.Field(0.999, gt=0, lt=1, description="EMA decay tau (paper: 0.999).")
     grow_pool: bool = pydantic.Field(
         True,
         description="Merge each round's recorded demos into the pool. Off: the control for SEIL's gain, "
         "where every round records nothing and retrains the unchanged pool with its own "
         "training seed (seed + round), so only the new seed differs from round 0.",
+        **_schedule(),
     )
-    use_selector: bool = pydantic.Field(
+
+
+class RolloutSection(Section):
+    """Each round's rollouts: the base model (and with M_aug its EMA copy) in perturbed scenes."""
+
+    per_model: int = pydantic.Field(25, ge=1, description="Rollouts per task per model per round (paper: 25).")
+    eaug: bool = pydantic.Field(True, description="E_aug: perturb initial object positions in rollouts.")
+    eaug_magnitude: float = pydantic.Field(
+        0.03, gt=0, le=0.2, description="E_aug offset bound in metres (max |dx|, |dy|)."
+    )
+    maug: bool = pydantic.Field(
+        True, description="M_aug: the EMA model rolls out beside the base model.", **_schedule()
+    )
+
+
+class SelectorSection(Section):
+    """The trajectory selector, trained once on the expert demos; it scores recorded demos."""
+
+    enabled: bool = pydantic.Field(
         True, description="Score successes with the selector and keep k per task; off: keep every success."
     )
-    selector_variant: Literal["image", "sequence"] = pydantic.Field(
+    variant: Literal["image", "sequence"] = pydantic.Field(
         "image", description="Selector input: first frame + actions, or actions only (the paper's ablation)."
     )
-    selector_epochs: int = pydantic.Field(80, ge=1, description="Selector training epochs (paper: 80).")
-    eval_episodes: int = pydantic.Field(
+    epochs: int = pydantic.Field(80, ge=1, description="Selector training epochs (paper: 80).")
+
+
+class SelectionSection(Section):
+    """Which recorded demos join the pool."""
+
+    k: int = pydantic.Field(15, ge=1, description="Recorded demos selected per task per round (paper: 15).")
+    scheme: Literal["uniform", "descending", "ascending", "mixed"] = pydantic.Field(
+        "ascending", description="Selection order by selector confidence (paper: ascending, lowest first)."
+    )
+
+
+class EvalSection(Section):
+    """Evaluation of the base and EMA models at every round."""
+
+    episodes: int = pydantic.Field(
         50, ge=1, le=50, description="Evaluation episodes per task, on the official initial states (LIBERO: 50)."
     )
-    eval_eaug_magnitude: float = pydantic.Field(
+    eaug_magnitude: float = pydantic.Field(
         0.0,
         ge=0,
         le=0.2,
-        description="If > 0, also evaluate on official states plus offsets of this size (robustness view).",
+        description="If > 0 (metres), also evaluate on official states plus offsets of this size (robustness view).",
+    )
+
+
+SECTIONS: dict[str, type[Section]] = {
+    "demos": DemosSection,
+    "policy": PolicySection,
+    "evolution": EvolutionSection,
+    "rollout": RolloutSection,
+    "selector": SelectorSection,
+    "selection": SelectionSection,
+    "eval": EvalSection,
+}
+
+# Flat field of the configs written before the sections -> (section, field).
+FLAT_FIELDS: dict[str, tuple[str, str]] = {
+    "shots": ("demos", "shots"),
+    "demos": ("demos", "store"),  # flat `demos` was the store path (a string or null)
+    "preset": ("policy", "preset"),
+    "train_steps": ("policy", "train_steps"),
+    "ema_decay": ("policy", "ema_decay"),
+    "rounds": ("evolution", "rounds"),
+    "patience": ("evolution", "patience"),
+    "grow_pool": ("evolution", "grow_pool"),
+    "rollouts_per_model": ("rollout", "per_model"),
+    "eaug": ("rollout", "eaug"),
+    "eaug_magnitude": ("rollout", "eaug_magnitude"),
+    "maug": ("rollout", "maug"),
+    "use_selector": ("selector", "enabled"),
+    "selector_variant": ("selector", "variant"),
+    "selector_epochs": ("selector", "epochs"),
+    "k": ("selection", "k"),
+    "scheme": ("selection", "scheme"),
+    "eval_episodes": ("eval", "episodes"),
+    "eval_eaug_magnitude": ("eval", "eaug_magnitude"),
+}
+
+
+class RunConfig(pydantic.BaseModel):
+    """A SEIL evolution: round 0 trains on the expert demos, rounds 1.. evolve the pool."""
+
+    model_config = pydantic.ConfigDict(extra="forbid", frozen=True)
+
+    suite: Suite = pydantic.Field("libero_object", description="LIBERO suite the run trains and evaluates on.")
+    tasks: list[int] | None = pydantic.Field(None, description="Task indices of the suite (0-9); null: all ten.")
+    obs: Literal["state", "rgb"] = pydantic.Field(
+        "state", description="Policy observations: proprio + object poses, or cameras + proprio."
     )
     horizon: int | None = pydantic.Field(
         None,
@@ -88,6 +198,20 @@ class RunConfig(pydantic.BaseModel):
     seed: int = pydantic.Field(0, description="Seed of everything random in the run.")
     workers: int = pydantic.Field(2, ge=1, le=64, description="Simulator worker processes per rollout/eval stage.")
 
+    demos: DemosSection = DemosSection()
+    policy: PolicySection = PolicySection()
+    evolution: EvolutionSection = EvolutionSection()
+    rollout: RolloutSection = RolloutSection()
+    selector: SelectorSection = SelectorSection()
+    selection: SelectionSection = SelectionSection()
+    eval: EvalSection = EvalSection()
+
+    @pydantic.model_validator(mode="before")
+    @classmethod
+    def _sections_from_flat(cls, data: Any) -> Any:
+        """A flat config (the fields before the sections) is moved into sections; `from_yaml` says so."""
+        return nest(data)[0] if isinstance(data, dict) else data
+
     @pydantic.field_validator("tasks")
     @classmethod
     def _tasks_in_suite(cls, v):
@@ -95,44 +219,107 @@ class RunConfig(pydantic.BaseModel):
             return v
         bad = [t for t in v if not 0 <= t <= 9]
         if bad or not v or len(set(v)) != len(v):
-            raise ValueError(f"tasks must be distinct indices 0-9, got {v}")
+            raise ValueError(f"tasks must be distinct indices 0-9, got {list(v)}")
         return sorted(v)
 
     @pydantic.model_validator(mode="after")
     def _selector_needs_tasks(self):
-        if self.use_selector and self.rounds > 0 and self.tasks is not None and len(self.tasks) < 2:
+        if self.selector.enabled and self.evolution.rounds > 0 and self.tasks is not None and len(self.tasks) < 2:
             raise ValueError(
-                "use_selector needs at least 2 tasks (the selector classifies trajectories "
-                f"by task), got tasks {self.tasks}; add tasks or set use_selector: false"
+                "selector.enabled needs at least 2 tasks (the selector classifies trajectories "
+                f"by task), got tasks {list(self.tasks)}; add tasks or set selector.enabled: false"
             )
         return self
+
+    def dump(self) -> dict[str, Any]:
+        """The config as plain YAML/JSON values, sections nested (what a run folder records)."""
+        return self.model_dump(mode="json")
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> RunConfig:
         """Load and validate; errors name the file and the field. A file may start from another
-        with `extends: OTHER.yaml` (relative to it) and override fields."""
-        raw = _load_yaml(Path(path), seen=())
+        with `extends: OTHER.yaml` (relative to it) and override fields (sections merge field by
+        field)."""
+        raw = load_yaml(Path(path))
         try:
             return cls.model_validate(raw)
         except pydantic.ValidationError as e:
             raise ConfigError(f"{path}: {format_validation_error(e)}") from e
 
 
-def _load_yaml(path: Path, seen: tuple[Path, ...]) -> dict:
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such config file" + (f" (extended by {seen[-1]})" if seen else ""))
+def nest(raw: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """`raw` with every flat field (FLAT_FIELDS) moved into its section, and the list of moves
+    ("k -> selection.k"). A field given both ways is an error naming both."""
+    out: dict[str, Any] = {}
+    moved: list[str] = []
+    given: dict[str, str] = {}  # "section.field" -> how the file named it
+
+    def put(section: str, field: str, value: Any, name: str) -> None:
+        target = out.setdefault(section, {})
+        where = f"{section}.{field}"
+        if field in target and target[field] != value:
+            raise ConfigError(
+                f"{where} is given twice: {target[field]!r} (as {given[where]!r}) and {value!r} (as {name!r}); keep one"
+            )
+        target[field], given[where] = value, name
+
+    for name, value in raw.items():
+        flat = name in FLAT_FIELDS and not (name == "demos" and not (value is None or isinstance(value, str)))
+        if flat:
+            section, field = FLAT_FIELDS[name]
+            put(section, field, value, name)
+            moved.append(f"{name} -> {section}.{field}")
+        elif name in SECTIONS and isinstance(value, dict) and isinstance(out.get(name, {}), dict):
+            for field, v in value.items():
+                put(name, field, v, f"{name}.{field}")
+        else:
+            out[name] = value  # a scope field, a section instance, or a bad value for validation to name
+    return out, moved
+
+
+def merge(*layers: dict[str, Any]) -> dict[str, Any]:
+    """Later layers override earlier ones; sections (nested mappings) merge field by field. Flat
+    fields are nested first (`nest`)."""
+    out: dict[str, Any] = {}
+    for layer in layers:
+        for k, v in nest(layer)[0].items():
+            out[k] = {**out[k], **v} if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A config file's fields, nested, with the files it `extends` merged under it. Flat fields are
+    moved into their sections with a FutureWarning that names the file and the new names."""
     if path.resolve() in seen:
         raise ConfigError(f"{path}: 'extends' loops back to itself")
+    raw = read_mapping(path, f" (extended by {seen[-1]})" if seen else "")
+    parent = raw.pop("extends", None)
+    try:
+        own, moved = nest(raw)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+    if moved:
+        warnings.warn(
+            f"{path}: flat config fields are deprecated, use the sections: {', '.join(moved)}",
+            FutureWarning,
+            stacklevel=2,
+        )
+    if parent is None:
+        return own
+    return merge(load_yaml(path.parent / parent, (*seen, path.resolve())), own)
+
+
+def read_mapping(path: Path, note: str = "") -> dict[str, Any]:
+    """The YAML mapping in the file at `path`, as written (no `extends`, no nesting)."""
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file{note}")
     try:
         raw = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML ({e})") from e
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
-    parent = raw.pop("extends", None)
-    if parent is None:
-        return raw
-    return {**_load_yaml(path.parent / parent, (*seen, path.resolve())), **raw}
+    return raw
 
 
 class ConfigError(SeilError, ValueError):

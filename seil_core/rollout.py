@@ -19,7 +19,6 @@ listed in the store's `rollout` attribute under `lost`, with the reason.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager, nullcontext
@@ -33,6 +32,7 @@ from envs.eaug import EAug
 from envs.workers import Job, Result, WorkerPool
 from seil_core.actors import EXPERT, ActorSpec, PolicyError, ResolvedPolicy, actor_for, resolve_policy
 from seil_core.demos import episode_data
+from seil_core.store import atomic_output
 
 _ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never share E_aug offsets
 _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
@@ -136,16 +136,12 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: int = 20) -
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.mp4")
-    try:
-        with imageio.get_writer(
-            tmp, fps=fps, codec="libx264", quality=8, pixelformat="yuv420p", macro_block_size=16
-        ) as writer:
-            for f in frames:
-                writer.append_data(np.ascontiguousarray(f))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with (
+        atomic_output(path) as tmp,
+        imageio.get_writer(tmp, fps=fps, codec="libx264", quality=8, pixelformat="yuv420p", macro_block_size=16) as w,
+    ):
+        for f in frames:
+            w.append_data(np.ascontiguousarray(f))
     return str(path)
 
 

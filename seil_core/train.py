@@ -17,11 +17,9 @@ in exactly the weights an uninterrupted run with the same seed reaches (tests/te
 from __future__ import annotations
 
 import math
-import os
 import random
 import shutil
 import time
-import uuid
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -42,7 +40,7 @@ from seil_core.policy import (
     read_checkpoint,
 )
 from seil_core.policy_config import PolicyConfig
-from seil_core.store import StoreDamage, StoreError, TrajectoryStore, open_finished
+from seil_core.store import StoreDamage, StoreError, TrajectoryStore, atomic_output, open_finished
 
 LATEST = "checkpoint-latest.pt"
 
@@ -101,21 +99,13 @@ def _set_rng_state(state: dict, generator: torch.Generator) -> None:
 
 
 def _save_atomic(obj: dict, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
+    with atomic_output(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _copy_atomic(src: Path, dst: Path) -> None:
-    tmp = dst.with_name(f".{dst.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
+    with atomic_output(dst) as tmp:
         shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 class _Progress:

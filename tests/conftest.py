@@ -61,13 +61,13 @@ def assert_same_episode(got: Episode, want: Episode) -> None:
 TINY_RUN = """\
 suite: libero_object
 tasks: [0, 1]
-shots: 1
-train_steps: 20
-rounds: 1
-rollouts_per_model: 2
-k: 2
-eval_episodes: 1
 horizon: 30
-selector_epochs: 1
 workers: 2
+demos: {shots: 1}
+policy: {train_steps: 20}
+evolution: {rounds: 1}
+rollout: {per_model: 2}
+selector: {epochs: 1}
+selection: {k: 2}
+eval: {episodes: 1}
 """

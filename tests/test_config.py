@@ -29,26 +29,49 @@ def test_shipped_sweeps_expand(path):
     assert len(runs) == (len(sweep.seeds) * len(sweep.suites or [None]) * len(sweep.shots or [None]) * len(sweep.rows))
 
 
+def _dotted(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out.update(_dotted(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
 def test_ablation_rows_differ_only_where_named():
     root = Path(__file__).resolve().parents[1] / "configs"
-    paper = RunConfig.from_yaml(root / "paper.yaml").model_dump()
-    row = RunConfig.from_yaml(root / "ablation" / "components-evolve-maug.yaml").model_dump()
+    paper = _dotted(RunConfig.from_yaml(root / "paper.yaml").dump())
+    row = _dotted(RunConfig.from_yaml(root / "ablation" / "components-evolve-maug.yaml").dump())
     changed = {k for k in paper if paper[k] != row[k]}
-    assert changed == {"rounds", "eaug", "use_selector"}
-    assert row["maug"] and not row["eaug"] and not row["use_selector"]
+    assert changed == {"evolution.rounds", "rollout.eaug", "selector.enabled"}
+    assert row["rollout.maug"] and not row["rollout.eaug"] and not row["selector.enabled"]
+
+
+def test_shipped_configs_use_the_sections():
+    """No shipped config uses a flat (deprecated) field name."""
+    import warnings
+
+    from flows.sweep import load_sweep
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FutureWarning)
+        for path in CONFIGS:
+            RunConfig.from_yaml(path)
+        for path in SWEEPS:
+            load_sweep(path)
 
 
 @pytest.mark.parametrize(
     "text, field",
     [
         ("suite: libero_99", "suite"),
-        ("shots: 0", "shots"),
-        ("k: -1", "k"),
-        ("scheme: random", "scheme"),
+        ("demos: {shots: 0}", "demos.shots"),
+        ("selection: {k: -1}", "selection.k"),
+        ("selection: {scheme: random}", "selection.scheme"),
         ("tasks: [3, 12]", "tasks"),
-        ("eaug_magnitude: 5", "eaug_magnitude"),
+        ("rollout: {eaug_magnitude: 5}", "rollout.eaug_magnitude"),
+        ("rollout: {per_modell: 10}", "rollout.per_modell"),
         ("rolouts_per_model: 10", "rolouts_per_model"),
-        ("tasks: [2]", "use_selector"),
+        ("tasks: [2]", "selector.enabled"),
+        ("eval: 3", "eval"),
     ],
 )
 def test_bad_values_name_the_field(tmp_path, text, field):
@@ -59,11 +82,117 @@ def test_bad_values_name_the_field(tmp_path, text, field):
     assert str(p) in str(e.value) and field in str(e.value)
 
 
-def test_extends_and_errors(tmp_path):
-    (tmp_path / "base.yaml").write_text("suite: libero_goal\nshots: 4\n")
-    (tmp_path / "row.yaml").write_text("extends: base.yaml\nshots: 2\n")
+def test_flat_files_still_load_with_a_warning_naming_the_new_names(tmp_path):
+    flat = tmp_path / "flat.yaml"
+    flat.write_text("shots: 2\nrollouts_per_model: 10\nk: 3\nuse_selector: false\neval_episodes: 5\ndemos: null\n")
+    nested = tmp_path / "nested.yaml"
+    nested.write_text(
+        "demos: {shots: 2, store: null}\nrollout: {per_model: 10}\nselection: {k: 3}\n"
+        "selector: {enabled: false}\neval: {episodes: 5}\n"
+    )
+    with pytest.warns(FutureWarning) as w:
+        old = RunConfig.from_yaml(flat)
+    message = str(w[0].message)
+    assert str(flat) in message
+    for move in (
+        "shots -> demos.shots",
+        "k -> selection.k",
+        "use_selector -> selector.enabled",
+        "demos -> demos.store",
+    ):
+        assert move in message
+    assert old == RunConfig.from_yaml(nested)
+
+
+def test_a_field_given_flat_and_nested_is_refused(tmp_path):
+    p = tmp_path / "both.yaml"
+    p.write_text("k: 3\nselection: {k: 4}\n")
+    with pytest.raises(ConfigError, match=r"selection.k is given twice: 3 \(as 'k'\) and 4 \(as 'selection.k'\)"):
+        RunConfig.from_yaml(p)
+
+
+def test_extends_merges_sections_field_by_field(tmp_path):
+    (tmp_path / "base.yaml").write_text("rollout: {per_model: 7, eaug_magnitude: 0.05}\nselection: {k: 3}\n")
+    (tmp_path / "row.yaml").write_text("extends: base.yaml\nrollout: {eaug: false}\n")
     cfg = RunConfig.from_yaml(tmp_path / "row.yaml")
-    assert (cfg.suite, cfg.shots) == ("libero_goal", 2)
+    assert (cfg.rollout.per_model, cfg.rollout.eaug_magnitude, cfg.rollout.eaug, cfg.selection.k) == (7, 0.05, False, 3)
+
+
+def test_stage_keys_take_their_sections():
+    """A stage's config key changes with a field of a section it uses, never with one it does not;
+    scheduling fields (rounds, maug, workers) are in no key."""
+    from flows.stages import STAGES
+
+    base = RunConfig()
+    changes = {
+        "demos.shots": 2,
+        "policy.train_steps": 10,
+        "rollout.per_model": 3,
+        "rollout.eaug_magnitude": 0.05,
+        "selector.epochs": 2,
+        "selection.k": 4,
+        "eval.episodes": 3,
+        "rollout.maug": False,
+        "evolution.rounds": 1,
+        "workers": 4,
+        "horizon": 100,
+    }
+    users = {
+        "demos.shots": {"expert-demos"},
+        "policy.train_steps": {"train-policy"},
+        "rollout.per_model": {"record"},
+        "rollout.eaug_magnitude": {"record"},
+        "selector.epochs": {"train-selector"},
+        "selection.k": {"select"},
+        "eval.episodes": {"evaluate"},
+        "rollout.maug": set(),
+        "evolution.rounds": set(),
+        "workers": set(),
+        "horizon": {"record", "evaluate"},
+    }
+    for dotted, value in changes.items():
+        if "." in dotted:
+            section, field = dotted.split(".")
+            cfg = base.model_copy(update={section: getattr(base, section).model_copy(update={field: value})})
+        else:
+            cfg = base.model_copy(update={dotted: value})
+        moved = {n for n, s in STAGES.items() if s.config_key(cfg) != s.config_key(base)}
+        assert moved == users[dotted], dotted
+
+
+def test_stage_bodies_read_only_what_their_key_holds():
+    """Every `cfg.X` (and `cfg.X.Y`) a stage body or a helper it calls reads is in the stage's
+    scope or sections, or is `workers` (how many processes, not what they compute)."""
+    import ast
+    import inspect
+    import textwrap
+
+    from flows import stages
+
+    def reads(fn, seen):
+        if fn in seen:
+            return set()
+        seen.add(fn)
+        tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+        out = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and getattr(n.value, "id", None) == "cfg"}
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Name):
+                helper = getattr(stages, n.func.id, None)
+                if inspect.isfunction(helper) and helper.__module__ == stages.__name__:
+                    out |= reads(helper, seen)
+        return out
+
+    for name, stage in stages.STAGES.items():
+        used = reads(stage.body, set())
+        assert used or name == "merge-pool", name  # the check sees the reads (merge-pool reads none)
+        assert used <= set(stage.scope) | set(stage.sections) | {"workers"}, (name, used)
+
+
+def test_extends_and_errors(tmp_path):
+    (tmp_path / "base.yaml").write_text("suite: libero_goal\ndemos: {shots: 4}\n")
+    (tmp_path / "row.yaml").write_text("extends: base.yaml\ndemos: {shots: 2}\n")
+    cfg = RunConfig.from_yaml(tmp_path / "row.yaml")
+    assert (cfg.suite, cfg.demos.shots) == ("libero_goal", 2)
     (tmp_path / "loop.yaml").write_text("extends: loop.yaml\n")
     with pytest.raises(ConfigError, match="loops"):
         RunConfig.from_yaml(tmp_path / "loop.yaml")

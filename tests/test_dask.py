@@ -44,7 +44,9 @@ def test_record_stages_on_local_dask_cluster(tmp_path):
     t_policy = time.monotonic() - t0
 
     # workers=2: each of the two side-by-side stages gets one simulator process of its own.
-    cfg = RunConfig(suite="libero_object", tasks=[0], rollouts_per_model=2, horizon=20, workers=2, use_selector=False)
+    cfg = RunConfig(
+        suite="libero_object", tasks=[0], horizon=20, workers=2, rollout={"per_model": 2}, selector={"enabled": False}
+    )
     rd = tmp_path / "round-000"
 
     with dask_cluster(None, local_workers=2) as address:

@@ -116,7 +116,9 @@ def test_kill_resume_and_stale_artifact(tmp_path):
 def test_control_retrains_the_unchanged_pool_with_the_next_seed(tmp_path):
     """grow_pool off (the control row): no round records, selects or merges; round 1 trains on the
     expert demos again, with its own training seed, and is evaluated like any round."""
-    (tmp_path / "tiny.yaml").write_text(TINY + "grow_pool: false\n")
+    (tmp_path / "tiny.yaml").write_text(
+        TINY.replace("evolution: {rounds: 1}", "evolution: {rounds: 1, grow_pool: false}")
+    )
     env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
     proc = _evolve(tmp_path, env)
     out, _ = proc.communicate(timeout=900)

@@ -24,13 +24,16 @@ def _write(path: Path, text: str) -> Path:
 
 
 def test_expansion_order_names_and_row_files(tmp_path):
-    _write(tmp_path / "base.yaml", "suite: libero_object\ntasks: [0, 1]\nshots: 1\nrounds: 3\n")
-    _write(tmp_path / "ablation" / "no-maug.yaml", "extends: ../base.yaml\nmaug: false\nrounds: 2\n")
+    _write(tmp_path / "base.yaml", "suite: libero_object\ntasks: [0, 1]\ndemos: {shots: 1}\nevolution: {rounds: 3}\n")
+    _write(
+        tmp_path / "ablation" / "no-maug.yaml",
+        "extends: ../base.yaml\nrollout: {maug: false}\nevolution: {rounds: 2}\n",
+    )
     sweep = _write(
         tmp_path / "sweeps" / "mini.yaml",
         """\
 base: ../base.yaml
-run: {train_steps: 7}
+run: {policy: {train_steps: 7}}
 suites: [libero_object, libero_spatial]
 shots: [1, 2]
 seeds: [3, 4]
@@ -48,7 +51,14 @@ rows:
     assert len({r.run for r in runs}) == len(runs)
     by_name = {r.run: r.config for r in runs}
     seil = by_name["mini-libero_spatial-2shot-seil-seed4"]
-    assert (seil.suite, seil.shots, seil.seed, seil.train_steps, seil.rounds, seil.maug) == (
+    assert (
+        seil.suite,
+        seil.demos.shots,
+        seil.seed,
+        seil.policy.train_steps,
+        seil.evolution.rounds,
+        seil.rollout.maug,
+    ) == (
         "libero_spatial",
         2,
         4,
@@ -58,13 +68,15 @@ rows:
     )
     # a row file's own fields override; its `extends` does not re-apply the base over the sweep's `run`
     row = by_name["mini-libero_object-2shot-no-maug-seed3"]
-    assert (row.maug, row.rounds, row.train_steps) == (False, 2, 7)
+    assert (row.rollout.maug, row.evolution.rounds, row.policy.train_steps) == (False, 2, 7)
+    # sections merge field by field: the row set evolution.rounds, the base's other fields stay
+    assert row.demos.shots == 2 and row.tasks == [0, 1]
 
 
 @pytest.mark.parametrize(
     "body, message",
     [
-        ("base: base.yaml\nrows: {a: {k: 0}}\n", "row 'a'"),
+        ("base: base.yaml\nrows: {a: {selection: {k: 0}}}\n", "row 'a'"),
         ("base: base.yaml\nrows: {a: nothere.yaml}\n", "no such config file"),
         ("base: base.yaml\nseeds: []\n", "seeds"),
         ("base: base.yaml\nsuites: [libero_100]\n", "suites"),
@@ -109,10 +121,10 @@ def test_reuse_skips_the_output_itself(tmp_path):
 
 TINY_SWEEP = """\
 base: tiny.yaml
-run: {k: 1}
+run: {selection: {k: 1}}
 rows:
-  ascending: {scheme: ascending}
-  uniform: {scheme: uniform}
+  ascending: {selection: {scheme: ascending}}
+  uniform: {selection: {scheme: uniform}}
 """
 
 
@@ -218,7 +230,9 @@ def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
     res = CliRunner().invoke(app, ["sweep", "--config", str(sweep), "--seed", "0", "--seed", "3"])
     assert res.exit_code == 2 and "--seed 3: not in" in res.output and "its values: 0)" in res.output, res.output
     # --dry-run lists what the same --seed / --suite choice would run
-    two = _write(tmp_path / "two.yaml", TINY_SWEEP.replace("run: {k: 1}", "run: {k: 1}\nseeds: [0, 1]"))
+    two = _write(
+        tmp_path / "two.yaml", TINY_SWEEP.replace("run: {selection: {k: 1}}", "run: {selection: {k: 1}}\nseeds: [0, 1]")
+    )
     res = CliRunner().invoke(
         app, ["sweep", "--config", str(two), "--root", str(tmp_path / "art"), "--dry-run", "--seed", "1"]
     )
@@ -234,15 +248,23 @@ def test_a_run_recorded_before_a_field_existed_is_the_same_run():
     from flows.sweep import same_config
     from seil_core.config import RunConfig
 
-    cfg = RunConfig(suite="libero_spatial", tasks=[0, 1], shots=2)
+    cfg = RunConfig(suite="libero_spatial", tasks=[0, 1], demos={"shots": 2})
     recorded = json.loads(cfg.model_dump_json())
     assert same_config(recorded, cfg)
-    older = {k: v for k, v in recorded.items() if k != "grow_pool"}  # a summary from before grow_pool
+    evolution = {k: v for k, v in recorded["evolution"].items() if k != "grow_pool"}
+    older = {**recorded, "evolution": evolution}  # a summary from before grow_pool
     assert same_config(older, cfg)
-    assert not same_config(older, cfg.model_copy(update={"grow_pool": False}))
-    assert not same_config({**recorded, "shots": 1}, cfg)
-    assert not same_config({**recorded, "shots": 0}, cfg)  # invalid today: not this run
+    assert not same_config(
+        older, cfg.model_copy(update={"evolution": cfg.evolution.model_copy(update={"grow_pool": False})})
+    )
+    assert not same_config({**recorded, "demos": {"shots": 1}}, cfg)
+    assert not same_config({**recorded, "demos": {"shots": 0}}, cfg)  # invalid today: not this run
+    assert not same_config({**recorded, "shots": 1}, cfg)  # two values for demos.shots
     assert not same_config({**recorded, "retired_field": 1}, cfg)
+    # a summary written before the sections (flat fields, as the committed results/ runs)
+    flat = {"suite": "libero_spatial", "tasks": [0, 1], "shots": 2, "rollouts_per_model": 25, "k": 15}
+    assert same_config(flat, cfg)
+    assert not same_config({**flat, "k": 3}, cfg)
     assert not same_config(None, cfg)
 
 
@@ -262,7 +284,10 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
     from flows.sweep import collect, committed
 
     _write(tmp_path / "tiny.yaml", TINY_RUN)
-    cfg_path = _write(tmp_path / "mini.yaml", TINY_SWEEP.replace("run: {k: 1}", "run: {k: 1}\nseeds: [0, 1, 2]"))
+    cfg_path = _write(
+        tmp_path / "mini.yaml",
+        TINY_SWEEP.replace("run: {selection: {k: 1}}", "run: {selection: {k: 1}}\nseeds: [0, 1, 2]"),
+    )
     runs = load_sweep(cfg_path)[1]
     art, results = tmp_path / "art", tmp_path / "results"
     # seed 0: committed earlier, its artifacts/ folder gone; seed 1: finished under artifacts/ now;

@@ -1,3 +1,4 @@
 # Table II (components), row 'baseline': the paper setting with only this changed.
 extends: ../paper.yaml
-rounds: 0
+evolution:
+  rounds: 0

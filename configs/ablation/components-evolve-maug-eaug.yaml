@@ -1,6 +1,9 @@
 # Table II (components), row 'evolve-maug-eaug': the paper setting with only this changed.
 extends: ../paper.yaml
-rounds: 4
-maug: true
-eaug: true
-use_selector: false
+evolution:
+  rounds: 4
+rollout:
+  maug: true
+  eaug: true
+selector:
+  enabled: false

@@ -1,7 +1,10 @@
 # Table III (rollouts per round): E_aug on the base model, every success kept (no selector).
 extends: ../paper.yaml
-rollouts_per_model: 100
-maug: false
-eaug: true
-use_selector: false
-patience: 5
+evolution:
+  patience: 5
+rollout:
+  per_model: 100
+  maug: false
+  eaug: true
+selector:
+  enabled: false

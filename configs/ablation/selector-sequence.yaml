@@ -1,3 +1,4 @@
 # Table V (selector input): the selector sees the first frame + actions, or actions only.
 extends: ../paper.yaml
-selector_variant: sequence
+selector:
+  variant: sequence

@@ -6,9 +6,9 @@ suites: [libero_object]
 shots: [1]
 seeds: [0]
 rows:
-  baseline: {rounds: 0}
-  evolve: {maug: false, eaug: false, use_selector: false}
-  evolve-maug: {maug: true, eaug: false, use_selector: false}
-  evolve-eaug: {maug: false, eaug: true, use_selector: false}
-  evolve-maug-eaug: {maug: true, eaug: true, use_selector: false}
-  seil: {maug: true, eaug: true, use_selector: true}
+  baseline: {evolution: {rounds: 0}}
+  evolve: {rollout: {maug: false, eaug: false}, selector: {enabled: false}}
+  evolve-maug: {rollout: {maug: true, eaug: false}, selector: {enabled: false}}
+  evolve-eaug: {rollout: {maug: false, eaug: true}, selector: {enabled: false}}
+  evolve-maug-eaug: {rollout: {maug: true, eaug: true}, selector: {enabled: false}}
+  seil: {rollout: {maug: true, eaug: true}, selector: {enabled: true}}

@@ -9,4 +9,4 @@ seeds: [0, 1, 2]
 run: {tasks: [0, 1, 2, 4, 6, 7, 8, 9]}
 rows:
   seil: {}
-  control: {grow_pool: false}
+  control: {evolution: {grow_pool: false}}

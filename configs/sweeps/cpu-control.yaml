@@ -10,4 +10,4 @@ shots: [1, 2]
 seeds: [0, 1, 2]
 rows:
   seil: {}
-  control: {grow_pool: false}
+  control: {evolution: {grow_pool: false}}

@@ -5,9 +5,9 @@ base: ../cpu-scale.yaml
 suites: [libero_object]
 shots: [1]
 seeds: [0]
-run: {k: 2}
+run: {selection: {k: 2}}
 rows:
-  uniform: {scheme: uniform}
-  descending: {scheme: descending}
-  ascending: {scheme: ascending}
-  mixed: {scheme: mixed}
+  uniform: {selection: {scheme: uniform}}
+  descending: {selection: {scheme: descending}}
+  ascending: {selection: {scheme: ascending}}
+  mixed: {selection: {scheme: mixed}}

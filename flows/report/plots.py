@@ -6,6 +6,8 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
+from seil_core.config import nest
+
 from .runs import Sweep
 from .summary import run_sr, slug
 from .tables import groups
@@ -52,7 +54,8 @@ def plot_sr(summaries: list[dict], title: str, path: Path) -> None:
 
 
 def plot(summary: dict, path: Path) -> None:
-    plot_sr([summary], f"{summary['config']['suite']}, {summary['config']['shots']}-shot: {summary['name']}", path)
+    cfg = nest(summary["config"])[0]
+    plot_sr([summary], f"{cfg['suite']}, {cfg['demos']['shots']}-shot: {summary['name']}", path)
 
 
 def plot_name(suite: str, shots: int, row: str) -> str:

@@ -7,6 +7,7 @@ import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from seil_core.config import nest
 from seil_core.errors import SeilError
 
 
@@ -70,10 +71,10 @@ def _load_run(folder: Path) -> Sweep:
     path = folder / "summary.json"
     summary = _read_json(path)
     try:
-        cfg = summary["config"]
-        run = Run(summary["name"], cfg["suite"], int(cfg["shots"]), "run", int(cfg["seed"]), folder, summary)
+        cfg = nest(summary["config"])[0]  # recorded nested, or flat by runs made before the sections
+        run = Run(summary["name"], cfg["suite"], int(cfg["demos"]["shots"]), "run", int(cfg["seed"]), folder, summary)
     except (KeyError, TypeError, ValueError) as e:
-        raise ReportError(f"{path}: no usable name, config.suite, config.shots, config.seed ({e!r})") from e
+        raise ReportError(f"{path}: no usable name, config.suite, config.demos.shots, config.seed ({e!r})") from e
     return Sweep(run.name, ["run"], [run])
 
 
@@ -116,8 +117,8 @@ def _sweep_run(sweep_folder: Path, entry: dict) -> Run:
     if not path.is_file():
         return run
     summary = _read_json(path)
-    cfg = summary.get("config", {})
-    found = (cfg.get("suite"), cfg.get("shots"), cfg.get("seed"))
+    cfg = nest(summary.get("config") or {})[0]
+    found = (cfg.get("suite"), (cfg.get("demos") or {}).get("shots"), cfg.get("seed"))
     if found != (run.suite, run.shots, run.seed):
         return replace(run, why=f"its summary.json is of suite {found[0]}, {found[1]} shots, seed {found[2]}")
     return replace(run, summary=summary, why="")

@@ -21,15 +21,17 @@ from .trajectories import TrajectoryStore
 @contextmanager
 def atomic_output(path: str | Path) -> Iterator[str]:
     """Yield a temporary path beside `path`; on success move what was written there into place
-    (replacing an existing `path`), on error remove it. Local paths only: for a remote URL (s3://...)
-    the path itself is yielded and written in place, since object stores have no rename; a failed
-    write there leaves an unfinished store, which has no fingerprint."""
+    (replacing an existing `path`), on error remove it: a reader, or a crash, never sees half a file
+    or half a store. The one temp-then-rename write of the project (files and folders alike); the
+    temporary name keeps `path`'s suffix, for writers that pick a format by it. Local paths only:
+    for a remote URL (s3://...) the path itself is yielded and written in place, since object
+    stores have no rename; a failed write there leaves an unfinished store, which has no fingerprint."""
     if not _is_local(path):
         yield str(path)
         return
     target = _local(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.parent / f".{target.name}.tmp-{uuid.uuid4().hex[:8]}"
+    tmp = target.parent / f".{target.stem}.tmp-{uuid.uuid4().hex[:8]}{target.suffix}"
     try:
         yield str(tmp)
         if not tmp.exists():
