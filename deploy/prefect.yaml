@@ -3,7 +3,9 @@
 #   prefect work-pool create seil --type process
 #   prefect deploy --prefect-file deploy/prefect.yaml --all
 #   prefect worker start --pool seil            # as many as you have machines (one per machine)
-# Every worker must see the same artifact root (a shared folder or an s3:// URL).
+# Every worker must see the same artifact root: a folder at the same path on every machine (NFS or
+# another shared mount). Object-store URLs (s3://...) work for single trajectory stores, not yet
+# for runs: `seil evolve --root s3://...` refuses one.
 name: seil
 prefect-version: 3.9.4
 
@@ -17,7 +19,7 @@ deployments:
     description: A SEIL evolution; parameters are the run config (configs/*.yaml).
     parameters:
       name: nightly
-      root: artifacts
+      root: artifacts          # relative to $SEIL_REPO; with several workers, a path on the shared mount
       config:                  # a run config (seil_core/config.py), sections nested
         suite: libero_object
         obs: state

@@ -44,9 +44,11 @@ be appended to (crash-safe, as above) and read, but not verified; the commands t
 refuses one. The manifest is only ever written by `finalize`, on a store that takes no more
 
 Modules: `schema` (Episode, EpisodeMeta, the meta/ columns, StoreError), `storage` (paths, codecs,
-chunked appends and reads), `integrity` (the checksum manifest, StoreDamage), `trajectories`
-(TrajectoryStore, open_checked, open_finished), `outputs` (atomic_output, write_subset, concat),
-`replay` (import_replay_buffer). Every name is re-exported here.
+chunked appends and reads), `integrity` (the checksum manifest, StoreDamage), `opening` (`_Opening`,
+TrajectoryStore's base: `open` with its format and manifest checks, the committed episodes, the trim
+of a torn tail), `trajectories` (TrajectoryStore: create, append, read, score, finalize, summary;
+open_checked, open_finished), `outputs` (atomic_output, write_subset, concat), `replay`
+(import_replay_buffer). Every name is re-exported here.
 """
 
 from .integrity import (
@@ -68,6 +70,7 @@ from .integrity import (
     _scan_files,
     _VerifiedStore,
 )
+from .opening import _Opening
 from .outputs import _COPY_FIELDS, _copy_stores, _describe, _write_batched, atomic_output, concat, write_subset
 from .replay import import_replay_buffer
 from .schema import (
