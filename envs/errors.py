@@ -4,7 +4,7 @@ It lives in the lowest layer so that `envs/` (the simulator layer, which imports
 `seil_core/` or `flows/`) can derive its errors from it too; `seil_core.errors` re-exports it.
 The message of an expected failure names the bad value, what was expected and where it came from.
 
-`exit_code` is what the `seil` command exits with when the error reaches it (flows/cli_helpers.py
+`exit_code` is what the `seil` command exits with when the error reaches it (flows/cli.py
 `fail`): 2 for bad input (an option or value, a missing or wrong-kind file, an invalid config),
 1 for a failure (a damaged store, a run that failed, a simulator error). Subclasses that are
 failures set it to 1.

@@ -590,12 +590,10 @@ def evolve_cmd(
 
     with reported():
         cfg = RunConfig.from_yaml(config)
-    if "://" in root and not root.startswith("file://"):
-        fail(
-            f"--root {root}: evolve needs a folder (local or a shared mount); object-store "
-            "roots work for stores (seil_core.artifacts) but not yet for runs",
-            BAD_INPUT,
-        )
+    from flows.evolve import run_root
+
+    with reported():
+        run_root(root)
     prefect_env(root)
     exit_on_sigterm()
     from flows.evolve import evolve
@@ -630,9 +628,11 @@ def sweep_cmd(
     """Run a sweep: the product of suites x shots x ablation rows x seeds, each an evolve run with its
     own folder (seed-major order). Re-running skips finished runs and resumes the rest; stages that
     runs share (the same config, inputs and code) are computed once and copied."""
+    from flows.evolve import run_root
     from flows.sweep import finished, load_sweep, not_selected
 
     with reported():
+        run_root(root)
         _, runs = load_sweep(config)
     for what, asked, valid in (
         ("--seed", seeds, sorted({r.seed for r in runs})),

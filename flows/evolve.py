@@ -29,6 +29,7 @@ from flows.caching import Artifact
 from flows.stages import interrupt_stages_on_exit, run_stage, say, stages_code
 from seil_core.artifacts import ArtifactRoot
 from seil_core.config import RunConfig
+from seil_core.errors import SeilError
 
 MODELS = ("base", "ema")
 
@@ -128,6 +129,23 @@ def _stage_record(artifact: Artifact, cached: bool) -> dict[str, Any]:
         "info": artifact.info,
         "path": artifact.path,
     }
+
+
+class RootError(SeilError, ValueError):
+    """An artifact root that runs cannot live under."""
+
+
+def run_root(root: str) -> ArtifactRoot:
+    """The artifact root of runs and sweeps: a folder, made absolute (manifests and the stage index
+    name their paths from it; with several workers it must be the same path on each, a shared
+    mount). An object-store URL is refused: stores work under one (seil_core.artifacts), runs not
+    yet (the stage index, the manifests beside each output and Prefect's results are local files)."""
+    if "://" in root and not root.startswith("file://"):
+        raise RootError(
+            f"root {root}: runs need a folder (local or a shared mount at the same path on every "
+            "worker); object-store roots work for single stores (seil_core.artifacts) but not yet for runs"
+        )
+    return ArtifactRoot(str(Path(root.removeprefix("file://")).resolve()))
 
 
 def _result(future) -> tuple[Artifact, bool]:
@@ -287,8 +305,7 @@ def evolve(
     With `dask_address` (tcp://HOST:PORT) or `dask_local` (N worker processes) the rounds' stages
     run on a Dask cluster (every worker must see `root`); otherwise in threads here."""
     t0 = time.time()
-    # Absolute paths in manifests and the stage index: another run (or a Dask worker) finds them as-is.
-    artifacts = ArtifactRoot(root if "://" in root else str(Path(root).resolve()))
+    artifacts = run_root(root)
     run_dir = Path(artifacts.run_dir(name))
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(yaml.safe_dump(config.dump(), sort_keys=False))

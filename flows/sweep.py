@@ -28,7 +28,7 @@ import pydantic
 from prefect import flow, get_run_logger
 
 from flows.stages import say, stages_code
-from seil_core.artifacts import ArtifactRoot, write_json
+from seil_core.artifacts import write_json
 from seil_core.config import (
     ConfigError,
     RunConfig,
@@ -197,12 +197,12 @@ def sweep(
 ) -> dict[str, Any]:
     """Every run of the sweep at `config_path`, one after another (each stage already uses the
     machine's workers). `seeds`, `suites`: only these of the sweep's (the rest are listed as not run)."""
-    from flows.evolve import evolve
+    from flows.evolve import evolve, run_root
 
     logger = get_run_logger()
     cfg, runs = load_sweep(config_path)
     name = sweep_name(config_path)
-    artifacts = ArtifactRoot(root if "://" in root else str(Path(root).resolve()))
+    artifacts = run_root(root)
     folder = Path(artifacts.path("sweeps", name))
     folder.mkdir(parents=True, exist_ok=True)
     record = {

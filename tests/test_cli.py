@@ -190,3 +190,19 @@ def test_eaug_magnitude_and_its_deprecated_alias(calls, command):
     assert res.exit_code == 2 and _error_lines(res.output) == [
         f"error: {OLD[command]} 0.01 and --eaug-magnitude 0.02: two E_aug magnitudes given; pass only --eaug-magnitude"
     ], res.output
+
+
+@pytest.mark.parametrize("command", ["evolve", "sweep"])
+def test_object_store_roots_are_refused_for_runs(tmp_path, command):
+    """Runs need a folder: `seil evolve`, and the evolve and sweep flows a deployment calls, refuse
+    an object-store root with one line saying why (exit 2), before anything runs."""
+    from flows.evolve import RootError, run_root
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("tasks: [0, 1]\n")
+    res = CliRunner().invoke(app, [command, "--config", str(cfg), "--root", "memory://seil"])
+    assert res.exit_code == 2, res.output
+    assert "error: root memory://seil: runs need a folder" in res.output
+    with pytest.raises(RootError, match="not yet for runs"):
+        run_root("s3://bucket/seil")
+    assert run_root("file://" + str(tmp_path)).url == str(tmp_path)
