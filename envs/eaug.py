@@ -143,7 +143,7 @@ def perturb(
         # Official initial states are not at rest (LIBERO drops objects from a few cm): heights
         # are judged against where the unperturbed scene comes to rest.
         for _ in range(eaug.settle_steps):
-            env.raw.step(zero)
+            env.advance(zero)
         rest = {
             n: (d.qpos[qadr[n] : qadr[n] + 3].copy(), d.qpos[qadr[n] + 3 : qadr[n] + 7].copy()) for n in names
         }  # where the unperturbed scene comes to rest
@@ -165,7 +165,7 @@ def perturb(
                 problems.append(f"collision {pair[0]}-{pair[1]}")
         if not bad:
             for _ in range(eaug.settle_steps):
-                env.raw.step(zero)
+                env.advance(zero)
             for n in names:
                 pos, quat = d.qpos[qadr[n] : qadr[n] + 3], d.qpos[qadr[n] + 3 : qadr[n] + 7]
                 # x, y against the placement; z against the unperturbed rest height (objects are

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from envs.suites import SETTLE_STEPS, SUITES, TaskSpec, get_task, init_states, list_tasks, quiet_stdout
+from envs.suites import SETTLE_STEPS, SIM_MODES, SUITES, TaskSpec, get_task, init_states, list_tasks, quiet_stdout
 
 if TYPE_CHECKING:
     from envs.eaug import EAug
@@ -101,15 +101,21 @@ def make(
     image_size: int = 128,
     antialias: bool = True,
     seed: int | None = None,
+    sim: str = "fast",
 ) -> LiberoEnv:
     """Build the env for one task. `seed` seeds the env's own RNG, used when reset() is given no
-    seed (E_aug offsets); `antialias=False` renders without multisampling (about 1.4x faster)."""
+    seed (E_aug offsets); `antialias=False` renders without multisampling (about 1.4x faster).
+    `sim`: 'fast' steps the physics with one MuJoCo pass per substep (envs/fast_sim.py), 'exact'
+    with robosuite's own step (three passes per substep); they agree to the constraint solver's
+    tolerance, not bit for bit."""
     spec = get_task(suite, task)
     if obs not in OBS_MODES:
         raise ValueError(f"unknown obs mode {obs!r}; valid: {', '.join(OBS_MODES)}")
+    if sim not in SIM_MODES:
+        raise ValueError(f"unknown sim mode {sim!r}; valid: {', '.join(SIM_MODES)}")
     if not (isinstance(image_size, (int, np.integer)) and 8 <= image_size <= 1024):
         raise ValueError(f"image_size must be an int in 8..1024, got {image_size!r}")
-    return LiberoEnv(spec, obs_mode=obs, image_size=int(image_size), antialias=antialias, seed=seed)
+    return LiberoEnv(spec, obs_mode=obs, image_size=int(image_size), antialias=antialias, seed=seed, sim=sim)
 
 
 class LiberoEnv:
@@ -123,6 +129,7 @@ class LiberoEnv:
         image_size: int = 128,
         antialias: bool = True,
         seed: int | None = None,
+        sim: str = "fast",
     ):
         import_robosuite()
         from libero.libero.envs.env_wrapper import ControlEnv
@@ -161,6 +168,13 @@ class LiberoEnv:
         self._model = self.raw.sim.model._model
         self._data = self.raw.sim.data._data
         self._robot = self.raw.robots[0]
+        self.sim = sim
+        if sim == "fast":
+            from envs.fast_sim import FastStepper
+
+            self._fast: FastStepper | None = FastStepper(self.raw)
+        else:
+            self._fast = None
         problem = self.raw.parsed_problem
         self.goal_predicates = [tuple(p) for p in problem["goal_state"]]
         # Both orders come from the BDDL file as written (movable objects: its :objects, as LIBERO
@@ -217,7 +231,7 @@ class LiberoEnv:
             )
         zero = np.zeros(self.action_dim)
         for _ in range(SETTLE_STEPS):
-            self.raw.step(zero)
+            self.advance(zero)
         mujoco.mj_forward(self._model, self._data)  # see step()
         self._begin_episode()
         self.last_reset_info = {
@@ -265,11 +279,13 @@ class LiberoEnv:
         action = self._check_action(action)
         if self._ended is not None:
             raise RuntimeError(f"episode already ended ({self._ended}); call reset() first")
-        self.raw.step(action)
-        # After mj_step, body and site poses are those of the last substep's start; recomputing
-        # them makes observations and the success check describe the state get_state() returns
-        # (robosuite's own observations lag by that one 2 ms substep).
-        mujoco.mj_forward(self._model, self._data)
+        self.advance(action)
+        if self._fast is None:
+            # After mj_step, body and site poses are those of the last substep's start; recomputing
+            # them makes observations and the success check describe the state get_state() returns
+            # (robosuite's own observations lag by that one 2 ms substep). The fast step ends with
+            # that computation (mj_step1).
+            mujoco.mj_forward(self._model, self._data)
         self._t += 1
         reason = self._instability()
         if reason:
@@ -282,6 +298,16 @@ class LiberoEnv:
             failure = "" if self._ever_success else "horizon"
         done = self._ever_success or self._ended is not None
         return self._obs(), done, {"success": self._ever_success, "t": self._t, "failure_reason": failure}
+
+    def advance(self, action: np.ndarray) -> None:
+        """One control step of the physics in this env's sim mode, outside the episode's
+        bookkeeping (LIBERO's settle steps, E_aug's settling). In 'exact' mode robosuite's step,
+        after which body poses lag one substep until the next mj_forward; in 'fast' mode they are
+        current."""
+        if self._fast is not None:
+            self._fast.step(action)
+        else:
+            self.raw.step(action)
 
     def success(self) -> bool:
         """LIBERO's check: the AND of the task's BDDL goal predicates, in the current state."""
@@ -465,4 +491,4 @@ class LiberoEnv:
             self.raw = None
 
     def __repr__(self) -> str:
-        return f"LiberoEnv({self.spec.suite}/{self.spec.index} {self.spec.name!r}, obs={self.obs_mode})"
+        return f"LiberoEnv({self.spec.suite}/{self.spec.index} {self.spec.name!r}, obs={self.obs_mode}, sim={self.sim})"

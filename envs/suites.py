@@ -16,6 +16,8 @@ from functools import cache
 import numpy as np
 
 SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
+# How an env steps its physics (envs/fast_sim.py): one MuJoCo pass per substep, or robosuite's step.
+SIM_MODES = ("fast", "exact")
 
 # LIBERO's own evaluation (libero/configs/eval/default.yaml, `max_steps: 600`, used for every
 # suite by libero/lifelong/metric.py) runs 600 policy steps after the settle steps below. Later

@@ -2,7 +2,7 @@
 
 Each worker is a spawned process (one MuJoCo thread: OMP_NUM_THREADS=1 and MUJOCO_GL are set in
 its environment before it imports anything) that builds the env for a job's (suite, task, obs,
-image_size, antialias) once and reuses it for later jobs with the same key. The pool knows nothing
+image_size, antialias, sim) once and reuses it for later jobs with the same key. The pool knows nothing
 of what an episode does: `episode_fn(env, job)` is any picklable top-level function.
 
 Every job yields exactly one Result: a worker that crashes (segfault, os._exit) or hangs past
@@ -43,6 +43,7 @@ class Job:
     obs: str = "state"
     image_size: int = 128
     antialias: bool = True
+    sim: str = "fast"  # the env's physics stepping (envs/fast_sim.py): 'fast' or 'exact'
     payload: Any = None  # whatever episode_fn needs (policy path, horizon, ...)
     job_id: Any = None  # set by the pool to the job's position when None
     attempt: int = 1  # set by the pool: 1, then 2.. on retries after a crash/hang
@@ -51,7 +52,7 @@ class Job:
     def env_key(self) -> tuple | None:
         if self.suite is None:
             return None
-        return (self.suite, self.task, self.obs, self.image_size, self.antialias)
+        return (self.suite, self.task, self.obs, self.image_size, self.antialias, self.sim)
 
 
 @dataclass
@@ -88,7 +89,12 @@ def _worker_main(conn, episode_fn: Callable, max_envs: int) -> None:
                     while len(envs) >= max_envs:
                         envs.popitem(last=False)[1].close()
                     envs[key] = make(
-                        job.suite, job.task, obs=job.obs, image_size=job.image_size, antialias=job.antialias
+                        job.suite,
+                        job.task,
+                        obs=job.obs,
+                        image_size=job.image_size,
+                        antialias=job.antialias,
+                        sim=job.sim,
                     )
                 envs.move_to_end(key)
                 env = envs[key]

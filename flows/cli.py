@@ -116,6 +116,14 @@ POLICY_HELP = (
 EAUG_HELP = "E_aug magnitude in metres: max |dx|, |dy| of each object's initial offset (0: off)."
 TASKS_HELP = "Comma-separated task indices or names (default: every task of the suite the policy knows)."
 SUITE_HELP = "LIBERO suite: libero_spatial, libero_object, libero_goal, libero_10."
+SIM_HELP = (
+    "Physics stepping: 'fast' (one MuJoCo pass per substep, envs/fast_sim.py) or 'exact' (robosuite's "
+    "step, three passes); they agree to the solver's tolerance, not bit for bit. Recorded in the output."
+)
+
+
+def sim_option() -> typer.models.OptionInfo:
+    return typer.Option("fast", "--sim", help=SIM_HELP)
 
 
 def parse_tasks(value: str | None) -> list | None:
@@ -403,6 +411,7 @@ def rollout(
     horizon: int | None = typer.Option(None, min=1, help="Policy steps per episode (default: the suite's, 600)."),
     out: str = typer.Option(..., help="Trajectory store to write (every episode, success or not)."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
+    sim: str = sim_option(),
 ) -> None:
     """Recorded rollouts: every episode of the policy, success or not, into a store."""
     from seil_core.rollout import progress_bar, record_rollouts
@@ -424,6 +433,7 @@ def rollout(
                 horizon=horizon,
                 overwrite=overwrite,
                 progress=bar,
+                sim=sim,
             )
     wins = sum(m.success for m in store.metas())
     typer.echo(
@@ -451,6 +461,7 @@ def eval_(
     horizon: int | None = typer.Option(None, min=1, help="Override the suite's horizon (600): quick checks only."),
     out: str | None = typer.Option(None, help="Write the results as JSON here."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
+    sim: str = sim_option(),
 ) -> None:
     """Success rate per task and mean, by LIBERO's protocol (official initial states)."""
     from rich.console import Console
@@ -479,6 +490,7 @@ def eval_(
                 seed=seed,
                 horizon=horizon,
                 progress=bar,
+                sim=sim,
             )
     table = Table(
         title=f"{results['policy']} on {suite} ({results['initial_states']} initial states)", title_justify="left"
@@ -522,6 +534,7 @@ def demos(
     seed: int = typer.Option(0, help="Seed for E_aug offsets."),
     workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
+    sim: str = sim_option(),
 ) -> None:
     """Scripted-expert demos: N successes per task from distinct official initial states."""
     from rich.console import Console
@@ -543,6 +556,7 @@ def demos(
             workers=workers,
             overwrite=overwrite,
             progress=lambda msg: console.print(f"[dim]{msg}[/dim]"),
+            sim=sim,
         )
     console.print(f"wrote {len(store)} expert demos ({store.n_steps} steps) to {out}")
 

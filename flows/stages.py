@@ -71,6 +71,7 @@ def demos_body(cfg: RunConfig, out: str) -> dict:
             workers=cfg.workers,
             overwrite=True,
             on_episode=_progress("expert episodes"),
+            sim=cfg.sim,
         )
     return {"episodes": len(store)}
 
@@ -110,6 +111,7 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
         horizon=cfg.horizon,
         overwrite=True,
         progress=_progress("episodes"),
+        sim=cfg.sim,
     )
     metas = store.metas()
     return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
@@ -174,6 +176,7 @@ def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int
             seed=cfg.seed,
             horizon=cfg.horizon,
             progress=_progress("episodes", view if len(views) > 1 else ""),
+            sim=cfg.sim,
         )
         for view, eaug in views.items()
     }
@@ -225,7 +228,7 @@ def _progress(unit: str, what: str = ""):
 @dataclass(frozen=True)
 class Stage:
     """One stage: its body, the kind of artifact it makes and the parts of the RunConfig it uses:
-    top-level `scope` fields (suite, tasks, obs, seed, horizon) and whole `sections`, whose dumps
+    top-level `scope` fields (suite, tasks, obs, seed, horizon, sim) and whole `sections`, whose dumps
     (less their scheduling fields, `Section.key_dump`) go into its cache key. `workers` is in no key:
     it says how many processes compute a stage, never what it computes.
 
@@ -255,11 +258,11 @@ class Stage:
         return code_hash(self.body)
 
 
-_SIM = ("suite", "tasks", "seed", "horizon")  # what a stage that steps the simulator also depends on
+_SIM = ("suite", "tasks", "seed", "horizon", "sim")  # what a stage that steps the simulator also depends on
 STAGES = {
     s.name: s
     for s in [
-        Stage("expert-demos", "store", demos_body, ("suite", "tasks", "obs", "seed"), ("demos",)),
+        Stage("expert-demos", "store", demos_body, ("suite", "tasks", "obs", "seed", "sim"), ("demos",)),
         Stage("train-policy", "checkpoint", train_body, ("obs", "seed"), ("policy",)),
         Stage("record", "store", record_body, _SIM, ("rollout",)),
         Stage("train-selector", "selector", selector_body, ("seed",), ("selector",)),

@@ -2,7 +2,7 @@
 
 Loaded from YAML (`configs/*.yaml`); the same model is the Prefect deployment's parameter form.
 Defaults are the paper's where the hardware allows; `configs/demo.yaml` is the README's small CPU
-run. The run's scope sits at the top (suite, tasks, observations, horizon, seed, workers); every
+run. The run's scope sits at the top (suite, tasks, observations, horizon, sim, seed, workers); every
 stage's knobs live in one section, and a stage's cache key takes the dumps of its sections
 (`flows/stages.py`, `Stage.sections`):
 
@@ -27,10 +27,11 @@ from typing import Any, Literal
 import pydantic
 import yaml
 
-from envs.suites import SUITES
+from envs.suites import SIM_MODES, SUITES
 from seil_core.errors import SeilError
 
 Suite = Literal[SUITES]  # the four LIBERO suites, listed once (envs/suites.py)
+Sim = Literal[SIM_MODES]
 
 
 def _schedule(**kw) -> dict:
@@ -194,6 +195,11 @@ class RunConfig(pydantic.BaseModel):
         ge=1,
         le=2000,
         description="Step limit of rollouts and evaluation; null: LIBERO's (600). Lower it only for smoke tests.",
+    )
+    sim: Sim = pydantic.Field(
+        "fast",
+        description="Physics stepping of every env: 'fast' (one MuJoCo pass per substep, envs/fast_sim.py) or "
+        "'exact' (robosuite's step); they agree to the solver's tolerance, not bit for bit.",
     )
     seed: int = pydantic.Field(0, description="Seed of everything random in the run.")
     workers: int = pydantic.Field(2, ge=1, le=64, description="Simulator worker processes per rollout/eval stage.")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.eaug import EAug
-from envs.suites import get_task, list_tasks
+from envs.suites import SIM_MODES, get_task, list_tasks
 from envs.workers import Job, Result, WorkerPool
 from seil_core.errors import SeilError
 
@@ -90,15 +90,19 @@ def generate_demos(
     overwrite: bool = False,
     progress: Callable[[str], None] | None = None,
     on_episode: Callable[[int, int, bool], None] | None = None,
+    sim: str = "fast",
 ):
     """Write `shots` successful expert demos per task of `suite` to the store at `out`.
 
     `progress(message)`: a line per expert episode tried, after its wave; `on_episode(done, total,
-    success)`: as each episode finishes (done and total count every wave so far)."""
+    success)`: as each episode finishes (done and total count every wave so far); `sim`: the physics
+    stepping, 'fast' or 'exact' (envs/fast_sim.py), recorded on every episode."""
     from seil_core.store import Episode, EpisodeMeta, TrajectoryStore, atomic_output
 
     if shots < 1:
         raise ValueError(f"shots must be >= 1, got {shots}")
+    if sim not in SIM_MODES:
+        raise ValueError(f"sim must be one of {', '.join(SIM_MODES)} (envs/fast_sim.py), got {sim!r}")
     specs = [get_task(suite, t) for t in tasks] if tasks else list_tasks(suite)
     out = Path(out)
     if out.exists() and not overwrite:
@@ -126,6 +130,7 @@ def generate_demos(
                         seed=seed * 1000 + i if eaug else None,
                         obs=obs,
                         image_size=image_size,
+                        sim=sim,
                         payload=payload,
                         job_id=(s.index, i),
                     )
@@ -171,7 +176,7 @@ def generate_demos(
                     eaug_offsets=v["reset_info"].get("eaug_offsets") or {},
                     seed=r.job.seed,
                     success=True,
-                    extra={"suite": suite, "origin": "scripted-expert", "obs_mode": obs},
+                    extra={"suite": suite, "origin": "scripted-expert", "obs_mode": obs, "sim": sim},
                 )
                 store.append(Episode(data=v["data"], meta=meta, first_frame=v["first_frame"]))
                 accepted[task_index] += 1

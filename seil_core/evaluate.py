@@ -18,6 +18,9 @@ reported no offsets).
 An episode the pool could not run (worker crash or timeout after its retry) counts as a failure
 and is reported (`lost`). Videos: MP4s of the agentview camera of the first `videos` episodes of
 each task; only those episodes render (state mode renders nothing otherwise).
+
+The checkpoint ("policy") and the videos are RecordPaths: the path as given in the returned dict,
+relative to the results file's folder in the file `write_results` (or the evaluate stage) writes.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from typing import Any
 
 from envs.eaug import EAug
 from envs.workers import Job, WorkerPool
-from seil_core.artifacts import write_json
+from seil_core.artifacts import RecordPath, write_json
 from seil_core.rollout import (
     _EVAL,
     EpisodeOutcome,
@@ -60,19 +63,21 @@ def evaluate(
     horizon: int | None = None,
     progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
     pool: WorkerPool | None = None,
+    sim: str = "fast",
 ) -> dict[str, Any]:
     """Success rates of a policy on `suite` (LIBERO's protocol; module docstring).
 
     `policy_ckpt`: a checkpoint path, 'expert' (the scripted reference actor) or an actor factory;
     `tasks`: indices or names (None: every task of the suite the policy knows); `videos`: MP4s of
     the first N episodes per task into `video_dir`; `horizon`: override the suite's horizon (quick
-    checks only: then it is not LIBERO's protocol); `progress(done, total, outcome)` after each
+    checks only: then it is not LIBERO's protocol); `sim`: the physics stepping, 'fast' or 'exact'
+    (envs/fast_sim.py), recorded in the result; `progress(done, total, outcome)` after each
     episode. Returns a JSON-ready dict: per-task and mean success rate (fractions in [0, 1]), every
     episode's outcome, the settings."""
     from envs.suites import SETTLE_STEPS
     from seil_core.actors import resolve_policy
 
-    check_run_args(suite, episodes=episodes, seed=seed, horizon=horizon)
+    check_run_args(suite, episodes=episodes, seed=seed, horizon=horizon, sim=sim)
     if not isinstance(videos, int) or videos < 0:
         raise ValueError(f"videos must be an int >= 0, got {videos!r}")
     if videos and video_dir is None:
@@ -94,6 +99,7 @@ def evaluate(
                     seed=episode_seed(seed, _EVAL, task.index, j) if eaug else None,
                     obs=res.obs_mode,
                     image_size=res.image_size,
+                    sim=sim,
                     job_id=(task.index, j),
                     payload=EpisodeSpec(
                         res.spec, horizon=horizon, record=False, video_path=video, video_size=video_size
@@ -119,7 +125,7 @@ def evaluate(
                 "failure_reason": outcome.failure_reason,
                 "steps": outcome.steps,
                 "lost": outcome.lost,
-                "video": v["video"] if v else None,
+                "video": RecordPath(v["video"]) if v and v["video"] else None,
                 "seconds": round(result.seconds, 3),
             }
             if progress is not None:
@@ -151,10 +157,11 @@ def evaluate(
     steps = sum(e["steps"] for e in episodes_out)
     return {
         "suite": suite,
-        "policy": res.spec.label,
+        "policy": _policy_label(res.spec),
         "ema": res.spec.ema,
         "source": res.spec.source,
         "obs_mode": res.obs_mode,
+        "sim": sim,
         "episodes_per_task": episodes,
         "protocol": "libero" if eaug is None and horizon is None else "custom",
         "initial_states": "official" if eaug is None else "official + E_aug offsets",
@@ -171,6 +178,15 @@ def evaluate(
     }
 
 
+def _policy_label(spec) -> str:
+    """The actor's label (`ActorSpec.label`); a checkpoint's as a RecordPath, which a results file
+    records relative to its own folder ("policy/checkpoint-2000.pt (EMA)" beside a round's policy)."""
+    if spec.factory is None and spec.source != "expert":
+        return RecordPath(spec.policy, " (EMA)" if spec.ema else "")
+    return spec.label
+
+
 def write_results(results: dict, path: str | Path) -> Path:
-    """The results JSON at `path`, written beside it and moved into place."""
+    """The results JSON at `path`, written beside it and moved into place; its paths (the policy
+    checkpoint, the videos) relative to the file's folder."""
     return write_json(path, results, indent=2)

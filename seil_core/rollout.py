@@ -239,10 +239,12 @@ def progress_bar(description: str) -> Iterator[Callable[[int, int, EpisodeOutcom
             bar.stop()
 
 
-def check_run_args(suite: str, *, episodes: int, seed: int, horizon: int | None) -> None:
+def check_run_args(suite: str, *, episodes: int, seed: int, horizon: int | None, sim: str = "fast") -> None:
     """Refuse values that would make a run meaningless, before anything starts."""
-    from envs.suites import HORIZON
+    from envs.suites import HORIZON, SIM_MODES
 
+    if sim not in SIM_MODES:
+        raise ValueError(f"sim must be one of {', '.join(SIM_MODES)} (envs/fast_sim.py), got {sim!r}")
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes per task must be an int >= 1, got {episodes!r}")
     if not isinstance(seed, int) or seed < 0:
@@ -291,13 +293,15 @@ def record_rollouts(
     overwrite: bool = False,
     progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
     pool: WorkerPool | None = None,
+    sim: str = "fast",
 ):
     """Roll out one model: `episodes` per task, every episode recorded into the store at `out`.
 
     `policy_ckpt`: a checkpoint path, 'expert' or an actor factory; `tasks`: indices or names (None:
     every task of the suite the policy knows); `eaug`: E_aug on top of the official initial states
     (None: off); `round`: the evolution round recorded on each episode; `obs`: the env's observation
-    mode (None: the policy's); `horizon`: policy steps per episode (None: the suite's); `progress`:
+    mode (None: the policy's); `horizon`: policy steps per episode (None: the suite's); `sim`: the
+    physics stepping, 'fast' or 'exact' (envs/fast_sim.py), recorded in the store; `progress`:
     called as progress(done, total, outcome) after each episode; `pool`: a WorkerPool running
     `policy_episode` to use instead of starting `workers` processes. Returns the store, read-only."""
     return record_rollouts_many(
@@ -314,6 +318,7 @@ def record_rollouts(
         horizon=horizon,
         overwrite=overwrite,
         progress=progress,
+        sim=sim,
         pool=pool,
     )[0]
 
@@ -334,13 +339,14 @@ def record_rollouts_many(
     overwrite: bool = False,
     progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
     pool: WorkerPool | None = None,
+    sim: str = "fast",
 ) -> list:
     """Several models (typically base and EMA) rolled out at the same time through one pool, each
     into its own store; arguments as in `record_rollouts`, shared by every request. Every store is
     checked before any episode runs; none is moved into place unless all complete."""
     from seil_core.store import Episode, EpisodeMeta, TrajectoryStore, atomic_output
 
-    check_run_args(suite, episodes=episodes, seed=seed, horizon=horizon)
+    check_run_args(suite, episodes=episodes, seed=seed, horizon=horizon, sim=sim)
     if not isinstance(round, int) or round < 0:
         raise ValueError(f"round must be an int >= 0, got {round!r}")
     if not (isinstance(first_frame_size, int) and 8 <= first_frame_size <= 1024):
@@ -379,6 +385,7 @@ def record_rollouts_many(
                         seed=episode_seed(seed, _ROLLOUT, round, _SOURCE_CODE[source], task.index, j) if eaug else None,
                         obs=res.obs_mode,
                         image_size=res.image_size,
+                        sim=sim,
                         job_id=(r, task.index, j),
                         payload=EpisodeSpec(res.spec, horizon=horizon, record=True, first_frame_size=first_frame_size),
                     )
@@ -463,6 +470,7 @@ def record_rollouts_many(
                     "eaug": asdict(eaug) if eaug else None,
                     "seed": seed,
                     "obs_mode": res.obs_mode,
+                    "sim": sim,
                     "horizon": horizon or res.tasks[0].horizon,
                     "lost": lost[r],
                 },

@@ -136,6 +136,7 @@ def test_stage_keys_take_their_sections():
         "evolution.rounds": 1,
         "workers": 4,
         "horizon": 100,
+        "sim": "exact",
     }
     users = {
         "demos.shots": {"expert-demos"},
@@ -149,6 +150,7 @@ def test_stage_keys_take_their_sections():
         "evolution.rounds": set(),
         "workers": set(),
         "horizon": {"record", "evaluate"},
+        "sim": {"expert-demos", "record", "evaluate"},
     }
     for dotted, value in changes.items():
         if "." in dotted:

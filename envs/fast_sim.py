@@ -1,0 +1,215 @@
+"""LIBERO's control step with one MuJoCo pass per physics substep: the `fast` simulation.
+
+robosuite 1.4's `MujocoEnv.step` runs 25 physics substeps per 20 Hz control step. Each substep
+calls `sim.forward()` (a whole forward pass: kinematics, collisions, constraint solve), then the
+OSC controller's `update()` calls it again, then `mj_step` runs a third forward before it
+integrates; robosuite then walks every observable (all disabled here) and, after the last substep,
+computes a reward and builds an observation dict that LiberoEnv throws away.
+
+MuJoCo's own split of `mj_step` serves a controller in the loop with one pass: `mj_step1` computes
+everything that depends on positions and velocities (kinematics, Jacobians, the mass matrix, bias
+forces, contacts), the controller reads it and writes `ctrl`, and `mj_step2` computes the
+accelerations and integrates (Euler, LIBERO's integrator). `FastStepper.step` is robosuite's
+control step in that form, with the same controller (OSC_POSE: the goal from robosuite's own
+`set_goal`, torques from its own `opspace_matrices` / `nullspace_torques` in the same order of
+operations), the same torque clipping, the same gripper command ramp and the same LIBERO
+post-processing (`_post_process`: object states such as a stove switched on). The extra forward
+passes of the exact path only recompute what the state already determines; what they do change is
+the constraint solver's warm start (`qacc_warmstart`), so the two paths agree to solver tolerance,
+not bit for bit (`bench/simulator.py --fidelity`, tests/test_fast_sim.py).
+
+Invariant: when a control step starts, the position/velocity stage of the current state is
+computed (after `mj_forward` at a reset or `set_state`, and after the `mj_step1` that ends every
+fast step, which the observation and LIBERO's success check read).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numba
+import numpy as np
+
+from envs.libero_env import import_robosuite
+
+import_robosuite()  # robosuite without its macro-file notice, before its modules below
+from robosuite.utils.control_utils import nullspace_torques as _nullspace_torques  # noqa: E402
+from robosuite.utils.control_utils import opspace_matrices as _opspace_matrices  # noqa: E402
+
+
+class FastStepper:
+    """robosuite's control step for LIBERO's Panda arm under OSC_POSE, one MuJoCo pass a substep."""
+
+    def __init__(self, raw):
+        robot = raw.robots[0]
+        controller = robot.controller
+        if type(controller).__name__ != "OperationalSpaceController" or controller.impedance_mode != "fixed":
+            raise NotImplementedError(f"fast simulation supports OSC_POSE with fixed impedance, got {controller}")
+        if controller.interpolator_pos is not None or controller.interpolator_ori is not None:
+            raise NotImplementedError("fast simulation supports OSC without interpolators (LIBERO's setting)")
+        self.raw, self.robot = raw, robot
+        self.m, self.d = raw.sim.model._model, raw.sim.data._data
+        if self.m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
+            raise NotImplementedError("mj_step1/mj_step2 need the Euler integrator (LIBERO's)")
+        self.substeps = int(raw.control_timestep / raw.model_timestep)
+        self.site = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_SITE, controller.eef_name)
+        self.qpos_index = np.asarray(controller.qpos_index)
+        self.qvel_index = np.asarray(controller.qvel_index)
+        self.arm_actuators = np.asarray(robot._ref_joint_actuator_indexes)
+        self.torque_low, self.torque_high = robot.torque_limits
+        gripper = robot.gripper
+        self.gripper = gripper
+        self.gripper_actuators = np.array([raw.sim.model.actuator_name2id(a) for a in gripper.actuators])
+        ctrl_range = self.m.actuator_ctrlrange[self.gripper_actuators]
+        self.gripper_bias = 0.5 * (ctrl_range[:, 1] + ctrl_range[:, 0])
+        self.gripper_weight = 0.5 * (ctrl_range[:, 1] - ctrl_range[:, 0])
+        self.control_dim = controller.control_dim
+        nv = self.m.nv
+        self._jacp = np.zeros((3, nv))
+        self._jacr = np.zeros((3, nv))
+        self._mass = np.zeros((nv, nv))
+
+    def step(self, action: np.ndarray) -> None:
+        """One control step of `action` (arm deltas, gripper), as robosuite's `step` computes it
+        for the sim, without its observation, reward and observables."""
+        # robosuite builds a new controller at every reset: take the current one
+        raw, m, d, c = self.raw, self.m, self.d, self.robot.controller
+        raw.timestep += 1
+        arm_action = action[: self.control_dim]
+        grip_sign = float(np.sign(action[self.control_dim]))
+        # robosuite's set_goal, from the pose update() would read (the state's positions are current)
+        c.ee_pos = np.array(d.site_xpos[self.site])
+        c.ee_ori_mat = np.array(d.site_xmat[self.site].reshape([3, 3]))
+        c.new_update = False
+        c.set_goal(arm_action)
+        goal_pos = np.ascontiguousarray(c.goal_pos, dtype=np.float64)
+        goal_ori = np.ascontiguousarray(c.goal_ori, dtype=np.float64)
+        initial_joint = np.ascontiguousarray(c.initial_joint, dtype=np.float64)
+        # robosuite's format_action broadcasts a reset's 1-element command to the 2 fingers
+        gripper_now = np.array(np.broadcast_to(self.gripper.current_action, (2,)), dtype=np.float64)
+        step1, step2, jac, full_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_jacSite, mujoco.mj_fullM
+        jacp, jacr, mass, site = self._jacp, self._jacr, self._mass, self.site
+        kernel, args = _substep_control, self._kernel_args(c)
+        for i in range(self.substeps):
+            if i:
+                step1(m, d)
+            jac(m, d, jacp, jacr, site)
+            full_m(m, mass, d.qM)
+            kernel(
+                jacp,
+                jacr,
+                mass,
+                d.qpos,
+                d.qvel,
+                d.qfrc_bias,
+                d.site_xpos[site],
+                d.site_xmat[site],
+                goal_pos,
+                goal_ori,
+                initial_joint,
+                gripper_now,
+                grip_sign,
+                d.ctrl,
+                *args,
+            )
+            step2(m, d)
+        self.gripper.current_action = gripper_now
+        step1(m, d)  # the new state's positions and velocities: observations, success, next step
+        raw.cur_time += raw.control_timestep
+        raw._post_process()  # LIBERO's object-state updates (robosuite's _post_action)
+        c.new_update = True
+
+    def _kernel_args(self, c) -> tuple:
+        return (
+            np.asarray(c.kp, dtype=np.float64),
+            np.asarray(c.kd, dtype=np.float64),
+            bool(c.uncoupling),
+            self.qpos_index,
+            self.qvel_index,
+            self.arm_actuators,
+            np.asarray(self.torque_low, dtype=np.float64),
+            np.asarray(self.torque_high, dtype=np.float64),
+            self.gripper_actuators,
+            self.gripper_bias,
+            self.gripper_weight,
+            float(self.gripper.speed),
+        )
+
+
+@numba.njit(cache=True)
+def _orientation_error(desired, current):
+    # robosuite.utils.control_utils.orientation_error
+    rc1, rc2, rc3 = current[0:3, 0], current[0:3, 1], current[0:3, 2]
+    rd1, rd2, rd3 = desired[0:3, 0], desired[0:3, 1], desired[0:3, 2]
+    return 0.5 * (np.cross(rc1, rd1) + np.cross(rc2, rd2) + np.cross(rc3, rd3))
+
+
+@numba.njit(cache=True)
+def _substep_control(
+    jacp,
+    jacr,
+    mass_full,
+    qpos,
+    qvel,
+    qfrc_bias,
+    ee_pos,
+    ee_xmat,
+    goal_pos,
+    goal_ori,
+    initial_joint,
+    gripper_now,
+    grip_sign,
+    ctrl,
+    kp,
+    kd,
+    uncoupling,
+    qpos_index,
+    qvel_index,
+    arm_actuators,
+    torque_low,
+    torque_high,
+    gripper_actuators,
+    gripper_bias,
+    gripper_weight,
+    gripper_speed,
+):
+    """One substep of robosuite's OSC_POSE controller and Panda gripper, writing `ctrl`: what
+    `Controller.update`, `OperationalSpaceController.run_controller`, the torque clip of
+    `SingleArm.control` and `Manipulator.grip_action` compute, in their order of operations."""
+    n = qvel_index.shape[0]
+    ee_ori_mat = ee_xmat.reshape((3, 3))
+    ee_pos_vel = jacp @ qvel
+    ee_ori_vel = jacr @ qvel
+    joint_pos = np.empty(n)
+    joint_vel = np.empty(n)
+    for k in range(n):
+        joint_pos[k] = qpos[qpos_index[k]]
+        joint_vel[k] = qvel[qvel_index[k]]
+    j_pos = np.empty((3, n))
+    j_ori = np.empty((3, n))
+    mass = np.empty((n, n))
+    for k in range(n):
+        for r in range(3):
+            j_pos[r, k] = jacp[r, qvel_index[k]]
+            j_ori[r, k] = jacr[r, qvel_index[k]]
+        for k2 in range(n):
+            mass[k, k2] = mass_full[qvel_index[k], qvel_index[k2]]
+    j_full = np.vstack((j_pos, j_ori))
+    ori_error = _orientation_error(goal_ori, ee_ori_mat)
+    desired_force = (goal_pos - ee_pos) * kp[0:3] + (-ee_pos_vel) * kd[0:3]
+    desired_torque = ori_error * kp[3:6] + (-ee_ori_vel) * kd[3:6]
+    lambda_full, lambda_pos, lambda_ori, nullspace_matrix = _opspace_matrices(mass, j_full, j_pos, j_ori)
+    if uncoupling:
+        wrench = np.concatenate((lambda_pos @ desired_force, lambda_ori @ desired_torque))
+    else:
+        wrench = lambda_full @ np.concatenate((desired_force, desired_torque))
+    torques = j_full.T @ wrench
+    for k in range(n):
+        torques[k] += qfrc_bias[qvel_index[k]]
+    torques += _nullspace_torques(mass, nullspace_matrix, initial_joint, joint_pos, joint_vel, 10.0)
+    for k in range(n):
+        ctrl[arm_actuators[k]] = min(max(torques[k], torque_low[k]), torque_high[k])
+    # PandaGripper.format_action: the command moves `speed` per substep toward the action's sign
+    gripper_now[0] = min(max(gripper_now[0] - gripper_speed * grip_sign, -1.0), 1.0)
+    gripper_now[1] = min(max(gripper_now[1] + gripper_speed * grip_sign, -1.0), 1.0)
+    for k in range(gripper_actuators.shape[0]):
+        ctrl[gripper_actuators[k]] = gripper_bias[k] + gripper_weight[k] * gripper_now[k]
