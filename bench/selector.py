@@ -1,5 +1,5 @@
 """Selector validation accuracy on libero_object at 1 / 2 / 4 / 8 shots, image and sequence
-variants, beside the paper's table (seil-method.md, "Trajectory selector").
+variants, beside the paper's table (the paper, "Trajectory selector").
 
 Demos: scripted-expert demos from the official initial states, in order (`seil demos --shots 10`):
 the first N of each task train the N-shot selector (the same N demos `seil demos --shots N` would

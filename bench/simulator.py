@@ -1,7 +1,9 @@
-"""Simulator throughput: raw MuJoCo vs our LIBERO env in each observation mode, reset cost, and
-1 vs 2 worker processes, all measured in one run on one task.
+"""Simulator throughput: raw MuJoCo vs our LIBERO env in `state` mode with each sim mode (fast,
+exact) on every suite, then (on the first suite) reset cost, rendering and 1 vs 2 worker
+processes, all measured in one run.
 
-    python bench/simulator.py [--suite libero_object --task 0 --steps 200 --out bench.json]
+    python bench/simulator.py [--suites libero_object libero_spatial ...] [--task 0] [--steps 300]
+                              [--out bench.json]
 
 Ratios are against the raw simulator: env steps/s divided by (mj_step/s / substeps), substeps
 being the MuJoCo steps per 20 Hz control step (25 at LIBERO's 2 ms timestep). 1.0 would mean the
@@ -18,6 +20,14 @@ import time  # noqa: E402
 
 import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import numpy as np  # noqa: E402
+
+
+def random_actions(n: int, seed: int) -> np.ndarray:
+    """Uniform random arm deltas and gripper commands of +-1 (a gripper that opens and closes)."""
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, (n, 7))
+    actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
+    return actions
 
 
 def random_episode(env, job):
@@ -48,12 +58,12 @@ def raw_mj_steps_per_s(env, n: int) -> float:
 
 
 def env_steps_per_s(env, steps: int, seed: int = 0) -> float:
-    rng = np.random.default_rng(seed)
+    actions = random_actions(steps, seed)
     env.reset(1)
     done_steps, elapsed = 0, 0.0
     while done_steps < steps:
         t0 = time.perf_counter()
-        _, done, _ = env.step(rng.uniform(-1, 1, 7))
+        _, done, _ = env.step(actions[done_steps])
         elapsed += time.perf_counter() - t0
         done_steps += 1
         if done:
@@ -68,14 +78,14 @@ def reset_seconds(env, n: int, eaug=None) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def workers_steps_per_s(suite: str, task: int, n_workers: int, episodes: int, length: int) -> float:
+def workers_steps_per_s(suite: str, task: int, n_workers: int, episodes: int, length: int, sim: str) -> float:
     from envs.workers import Job, WorkerPool
 
     with WorkerPool(n_workers, random_episode, timeout_s=600) as pool:
         # Build each worker's env first: the pool's steady state is what rollouts see.
-        warm = pool.run([Job(suite, task, init_state=0, seed=0, payload=1) for _ in range(n_workers)])
+        warm = pool.run([Job(suite, task, init_state=0, seed=0, payload=1, sim=sim) for _ in range(n_workers)])
         assert all(r.ok for r in warm), [r.error for r in warm]
-        jobs = [Job(suite, task, init_state=i % 50, seed=i, payload=length) for i in range(episodes)]
+        jobs = [Job(suite, task, init_state=i % 50, seed=i, payload=length, sim=sim) for i in range(episodes)]
         t0 = time.perf_counter()
         results = pool.run(jobs)
         elapsed = time.perf_counter() - t0
@@ -86,9 +96,10 @@ def workers_steps_per_s(suite: str, task: int, n_workers: int, episodes: int, le
 def main(argv=None) -> dict:
     from envs.eaug import EAug
     from envs.libero_env import make
+    from envs.suites import SUITES
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--suite", default="libero_object")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=SUITES, help="sim-mode rows per suite")
     ap.add_argument("--task", type=int, default=0)
     ap.add_argument("--steps", type=int, default=300, help="env steps per single-process mode")
     ap.add_argument("--resets", type=int, default=10)
@@ -96,11 +107,43 @@ def main(argv=None) -> dict:
     ap.add_argument("--length", type=int, default=100, help="steps per worker episode")
     ap.add_argument("--out", help="also write the figures as JSON here")
     args = ap.parse_args(argv)
+    args.suite = args.suites[0]
 
-    env = make(args.suite, args.task)
-    substeps = int(round(env.raw.control_timestep / env.raw.model_timestep))
-    n_raw = 200 * substeps
     rows = []  # (what, value, unit, is_rate, raw mj_step/s around it)
+    per_suite = {}
+    for suite in args.suites:
+        envs = {sim: make(suite, args.task, sim=sim) for sim in ("fast", "exact")}
+        env = envs["fast"]
+        substeps = int(round(env.raw.control_timestep / env.raw.model_timestep))
+        n_raw = 200 * substeps
+        env_steps_per_s(env, 5)  # compiles (or loads) the fast path's numba kernel
+        rates = {"limit": []}
+        for sim in ("fast", "exact"):
+            rates[sim] = []
+        # Alternate the modes (3 rounds), each between two measurements of the raw rate on the same
+        # model: a shared machine's load changes hit both modes and the limit alike.
+        for _ in range(3):
+            for sim, e in envs.items():
+                before = raw_mj_steps_per_s(env, n_raw)
+                rates[sim].append(env_steps_per_s(e, args.steps))
+                rates["limit"].append((before + raw_mj_steps_per_s(env, n_raw)) / 2 / substeps)
+        fast, exact, limit = (float(np.median(rates[k])) for k in ("fast", "exact", "limit"))
+        per_suite[suite] = {
+            "fast_steps_per_s": fast,
+            "exact_steps_per_s": exact,
+            "limit_steps_per_s": limit,
+            "fast_over_exact": fast / exact,
+            "fast_over_limit": fast / limit,
+            "exact_over_limit": exact / limit,
+            "substeps": substeps,
+        }
+        print(f"  {suite}: fast {fast:.0f}, exact {exact:.0f}, limit {limit:.0f} steps/s", flush=True)
+        envs["exact"].close()
+        if suite != args.suite:
+            env.close()
+    env = make(args.suite, args.task)
+    substeps = per_suite[args.suite]["substeps"]
+    n_raw = 200 * substeps
 
     def measure(what, unit, fn, is_rate=True):
         # The machine is shared: the raw rate is re-measured around every row, and each ratio
@@ -113,7 +156,7 @@ def main(argv=None) -> dict:
         return value
 
     measure("raw mujoco mj_step", "mj_step/s", lambda: raw_mj_steps_per_s(env, 10 * n_raw), False)
-    measure("env `state`", "steps/s", lambda: env_steps_per_s(env, args.steps))
+    measure("env `state`, sim fast", "steps/s", lambda: env_steps_per_s(env, args.steps))
     measure("reset (official init state + 5 settle steps)", "s", lambda: reset_seconds(env, args.resets), False)
     measure("reset with E_aug 3 cm, new init states", "s", lambda: reset_seconds(env, args.resets, EAug()), False)
     measure(
@@ -138,14 +181,14 @@ def main(argv=None) -> dict:
         measure(label, "steps/s", lambda: env_steps_per_s(cam, max(30, args.steps // 5)))  # noqa: B023 (called here)
         cam.close()
     one = measure(
-        "1 worker process, `state`, episodes incl. resets",
+        "1 worker process, `state`, sim fast, episodes incl. resets",
         "steps/s",
-        lambda: workers_steps_per_s(args.suite, args.task, 1, args.episodes, args.length),
+        lambda: workers_steps_per_s(args.suite, args.task, 1, args.episodes, args.length, "fast"),
     )
     two = measure(
-        "2 worker processes, `state`, episodes incl. resets (total)",
+        "2 worker processes, `state`, sim fast, episodes incl. resets (total)",
         "steps/s",
-        lambda: workers_steps_per_s(args.suite, args.task, 2, args.episodes, args.length),
+        lambda: workers_steps_per_s(args.suite, args.task, 2, args.episodes, args.length, "fast"),
     )
     env.close()
 
@@ -155,6 +198,17 @@ def main(argv=None) -> dict:
         f"steps/s / (mj_step/s / {substeps}), mj_step/s measured around each row on the same "
         f"model (single process: 1.0 = physics only; 2 workers could reach 2x one worker's). "
         f"{os.cpu_count()} cores, load average {load[0]:.1f} at the end.\n"
+    )
+    print("| suite | fast steps/s | exact steps/s | limit steps/s | fast / exact | fast / limit | exact / limit |")
+    print("|---|---|---|---|---|---|---|")
+    for suite, r in per_suite.items():
+        print(
+            f"| {suite} | {r['fast_steps_per_s']:.0f} | {r['exact_steps_per_s']:.0f} | {r['limit_steps_per_s']:.0f} "
+            f"| {r['fast_over_exact']:.2f}x | {r['fast_over_limit']:.2f} | {r['exact_over_limit']:.2f} |"
+        )
+    print(
+        f"\n(limit = mj_step/s / substeps on the same model, measured around each of 3 alternating runs of "
+        f"{args.steps} random-action steps per mode; medians.)\n"
     )
     print("| measurement | value | unit | raw mj_step/s around it | ratio to raw sim |")
     print("|---|---|---|---|---|")
@@ -168,6 +222,7 @@ def main(argv=None) -> dict:
         "suite": args.suite,
         "task": args.task,
         "substeps": substeps,
+        "sim_modes": per_suite,
         "figures": figures,
         "workers_speedup": two / one,
         "cpu_count": os.cpu_count(),

@@ -1,4 +1,4 @@
-"""Selection: which recorded successes of a round enter the pool (seil-method.md, "Trajectory selector").
+"""Selection: which recorded successes of a round enter the pool (the paper, "Trajectory selector").
 
 Per task, from the recorded SUCCESSES only, a scheme picks k (default 15, the paper's); with fewer
 successes than k it takes them all. Schemes live in a registry keyed by name (as MimicGen's

@@ -5,7 +5,7 @@ whole action sequence (not the video). The first frame goes through a ResNet-18 
 every action through an MLP (f_action_t); [f_image; f_action_t] at each step feeds a 2-layer LSTM
 (hidden 256) whose last hidden state (read at each sequence's own last step, so padding never
 enters it) goes through an MLP to task logits. Cross-entropy on the demos' task labels, Adam
-lr 1e-3, 80 epochs (seil-method.md, "Trajectory selector"). The `sequence` variant (the paper's
+lr 1e-3, 80 epochs (the paper, "Trajectory selector"). The `sequence` variant (the paper's
 ablation) drops the image. Confidence = the softmax probability of the trajectory's OWN task.
 
 On disk a selector is a folder: `selector.pt` (weights, config, known tasks, action normalisation)

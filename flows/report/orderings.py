@@ -7,7 +7,7 @@ from .runs import Run, Sweep
 from .summary import LAST, run_sr
 from .tables import Stat, settings, table1_row
 
-# The paper's orderings among ablation rows (seil-method.md: the 8-shot Long ablation and the
+# The paper's orderings among ablation rows (the paper: the 8-shot Long ablation and the
 # selection schemes), and our control's, by the row names of configs/sweeps/: (claim, better row,
 # worse row), each compared on the last round. Table I's own claim, SEIL > baseline, compares a
 # run's last round with its round 0.
