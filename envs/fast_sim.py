@@ -67,6 +67,17 @@ class FastStepper:
         self._jacp = np.zeros((3, nv))
         self._jacr = np.zeros((3, nv))
         self._mass = np.zeros((nv, nv))
+        if len(self.qvel_index) != 7 or len(self.gripper_actuators) != 2:
+            raise NotImplementedError("fast simulation supports a 7-joint arm with a 2-finger gripper (LIBERO's Panda)")
+        d = self.d
+        # Views of MjData's arrays (the same memory every call; MjData lives as long as the env).
+        self._views = (d.qpos, d.qvel, d.qM, d.qfrc_bias, d.site_xpos, d.site_xmat, d.ctrl)
+        self.static_params = np.concatenate(
+            [self.torque_low, self.torque_high, self.gripper_bias, self.gripper_weight, [self.gripper.speed]]
+        ).astype(np.float64)
+        self.index = np.concatenate(
+            [self.qpos_index, self.qvel_index, self.arm_actuators, self.gripper_actuators, [self.site]]
+        ).astype(np.int64)
 
     def step(self, action: np.ndarray) -> None:
         """One control step of `action` (arm deltas, gripper), as robosuite's `step` computes it
@@ -74,65 +85,49 @@ class FastStepper:
         # robosuite builds a new controller at every reset: take the current one
         raw, m, d, c = self.raw, self.m, self.d, self.robot.controller
         raw.timestep += 1
-        arm_action = action[: self.control_dim]
-        grip_sign = float(np.sign(action[self.control_dim]))
         # robosuite's set_goal, from the pose update() would read (the state's positions are current)
         c.ee_pos = np.array(d.site_xpos[self.site])
         c.ee_ori_mat = np.array(d.site_xmat[self.site].reshape([3, 3]))
         c.new_update = False
-        c.set_goal(arm_action)
-        goal_pos = np.ascontiguousarray(c.goal_pos, dtype=np.float64)
-        goal_ori = np.ascontiguousarray(c.goal_ori, dtype=np.float64)
-        initial_joint = np.ascontiguousarray(c.initial_joint, dtype=np.float64)
-        # robosuite's format_action broadcasts a reset's 1-element command to the 2 fingers
-        gripper_now = np.array(np.broadcast_to(self.gripper.current_action, (2,)), dtype=np.float64)
-        step1, step2, jac, full_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_jacSite, mujoco.mj_fullM
-        jacp, jacr, mass, site = self._jacp, self._jacr, self._mass, self.site
-        kernel, args = _substep_control, self._kernel_args(c)
+        c.set_goal(action[: self.control_dim])
+        # What the kernel reads for this control step, packed (numba checks every argument's type
+        # at every call): the goal, the nullspace posture, the gripper command and its direction.
+        # robosuite's format_action broadcasts a reset's 1-element command to the 2 fingers.
+        goal = np.concatenate(
+            [
+                np.ravel(c.goal_pos),
+                np.ravel(c.goal_ori),
+                np.ravel(c.initial_joint),
+                np.broadcast_to(self.gripper.current_action, (2,)),
+                [np.sign(action[self.control_dim])],
+            ]
+        ).astype(np.float64)
+        params = np.concatenate([c.kp, c.kd, self.static_params, [float(c.uncoupling)]]).astype(np.float64)
+        step1, step2, jac, full_m, kernel = (
+            mujoco.mj_step1,
+            mujoco.mj_step2,
+            mujoco.mj_jacSite,
+            mujoco.mj_fullM,
+            _substep,
+        )
+        jacp, jacr, mass, site, index = self._jacp, self._jacr, self._mass, self.site, self.index
+        qpos, qvel, qm, bias, xpos, xmat, ctrl = self._views
         for i in range(self.substeps):
             if i:
                 step1(m, d)
             jac(m, d, jacp, jacr, site)
-            full_m(m, mass, d.qM)
-            kernel(
-                jacp,
-                jacr,
-                mass,
-                d.qpos,
-                d.qvel,
-                d.qfrc_bias,
-                d.site_xpos[site],
-                d.site_xmat[site],
-                goal_pos,
-                goal_ori,
-                initial_joint,
-                gripper_now,
-                grip_sign,
-                d.ctrl,
-                *args,
-            )
+            full_m(m, mass, qm)
+            kernel(jacp, jacr, mass, qpos, qvel, bias, xpos, xmat, ctrl, goal, params, index)
             step2(m, d)
-        self.gripper.current_action = gripper_now
+        self.gripper.current_action = goal[_GRIPPER].copy()
         step1(m, d)  # the new state's positions and velocities: observations, success, next step
         raw.cur_time += raw.control_timestep
         raw._post_process()  # LIBERO's object-state updates (robosuite's _post_action)
         c.new_update = True
 
-    def _kernel_args(self, c) -> tuple:
-        return (
-            np.asarray(c.kp, dtype=np.float64),
-            np.asarray(c.kd, dtype=np.float64),
-            bool(c.uncoupling),
-            self.qpos_index,
-            self.qvel_index,
-            self.arm_actuators,
-            np.asarray(self.torque_low, dtype=np.float64),
-            np.asarray(self.torque_high, dtype=np.float64),
-            self.gripper_actuators,
-            self.gripper_bias,
-            self.gripper_weight,
-            float(self.gripper.speed),
-        )
+
+# Layout of the kernel's `goal` vector (per control step) and `params` / `index` (per env).
+_GOAL_POS, _GOAL_ORI, _INITIAL_JOINT, _GRIPPER, _GRIP_SIGN = slice(0, 3), slice(3, 12), slice(12, 19), slice(19, 21), 21
 
 
 @numba.njit(cache=True)
@@ -144,72 +139,54 @@ def _orientation_error(desired, current):
 
 
 @numba.njit(cache=True)
-def _substep_control(
-    jacp,
-    jacr,
-    mass_full,
-    qpos,
-    qvel,
-    qfrc_bias,
-    ee_pos,
-    ee_xmat,
-    goal_pos,
-    goal_ori,
-    initial_joint,
-    gripper_now,
-    grip_sign,
-    ctrl,
-    kp,
-    kd,
-    uncoupling,
-    qpos_index,
-    qvel_index,
-    arm_actuators,
-    torque_low,
-    torque_high,
-    gripper_actuators,
-    gripper_bias,
-    gripper_weight,
-    gripper_speed,
-):
+def _substep(jacp, jacr, mass_full, qpos, qvel, qfrc_bias, site_xpos, site_xmat, ctrl, goal, params, index):
     """One substep of robosuite's OSC_POSE controller and Panda gripper, writing `ctrl`: what
     `Controller.update`, `OperationalSpaceController.run_controller`, the torque clip of
-    `SingleArm.control` and `Manipulator.grip_action` compute, in their order of operations."""
-    n = qvel_index.shape[0]
-    ee_ori_mat = ee_xmat.reshape((3, 3))
+    `SingleArm.control` and `Manipulator.grip_action` compute, in their order of operations.
+    `goal`: goal position, goal orientation (3x3), nullspace posture, gripper command (updated
+    here), gripper direction; `params`: kp, kd, torque limits, gripper ctrl bias and weight, gripper
+    speed, uncoupling; `index`: arm qpos, arm dofs, arm actuators, gripper actuators, the hand site."""
+    n = 7
+    qpos_index, qvel_index, arm_actuators, gripper_actuators = index[0:7], index[7:14], index[14:21], index[21:23]
+    site = index[23]
+    kp, kd = params[0:6], params[6:12]
+    torque_low, torque_high = params[12:19], params[19:26]
+    gripper_bias, gripper_weight, gripper_speed, uncoupling = params[26:28], params[28:30], params[30], params[31]
+    ee_pos = site_xpos[site]
+    ee_ori_mat = site_xmat[site].reshape((3, 3))
     ee_pos_vel = jacp @ qvel
     ee_ori_vel = jacr @ qvel
     joint_pos = np.empty(n)
     joint_vel = np.empty(n)
-    for k in range(n):
-        joint_pos[k] = qpos[qpos_index[k]]
-        joint_vel[k] = qvel[qvel_index[k]]
     j_pos = np.empty((3, n))
     j_ori = np.empty((3, n))
     mass = np.empty((n, n))
     for k in range(n):
+        joint_pos[k] = qpos[qpos_index[k]]
+        joint_vel[k] = qvel[qvel_index[k]]
         for r in range(3):
             j_pos[r, k] = jacp[r, qvel_index[k]]
             j_ori[r, k] = jacr[r, qvel_index[k]]
         for k2 in range(n):
             mass[k, k2] = mass_full[qvel_index[k], qvel_index[k2]]
     j_full = np.vstack((j_pos, j_ori))
-    ori_error = _orientation_error(goal_ori, ee_ori_mat)
-    desired_force = (goal_pos - ee_pos) * kp[0:3] + (-ee_pos_vel) * kd[0:3]
+    ori_error = _orientation_error(goal[3:12].reshape((3, 3)), ee_ori_mat)
+    desired_force = (goal[0:3] - ee_pos) * kp[0:3] + (-ee_pos_vel) * kd[0:3]
     desired_torque = ori_error * kp[3:6] + (-ee_ori_vel) * kd[3:6]
     lambda_full, lambda_pos, lambda_ori, nullspace_matrix = _opspace_matrices(mass, j_full, j_pos, j_ori)
-    if uncoupling:
+    if uncoupling > 0.5:
         wrench = np.concatenate((lambda_pos @ desired_force, lambda_ori @ desired_torque))
     else:
         wrench = lambda_full @ np.concatenate((desired_force, desired_torque))
     torques = j_full.T @ wrench
     for k in range(n):
         torques[k] += qfrc_bias[qvel_index[k]]
-    torques += _nullspace_torques(mass, nullspace_matrix, initial_joint, joint_pos, joint_vel, 10.0)
+    torques += _nullspace_torques(mass, nullspace_matrix, goal[12:19], joint_pos, joint_vel, 10.0)
     for k in range(n):
         ctrl[arm_actuators[k]] = min(max(torques[k], torque_low[k]), torque_high[k])
     # PandaGripper.format_action: the command moves `speed` per substep toward the action's sign
-    gripper_now[0] = min(max(gripper_now[0] - gripper_speed * grip_sign, -1.0), 1.0)
-    gripper_now[1] = min(max(gripper_now[1] + gripper_speed * grip_sign, -1.0), 1.0)
-    for k in range(gripper_actuators.shape[0]):
-        ctrl[gripper_actuators[k]] = gripper_bias[k] + gripper_weight[k] * gripper_now[k]
+    sign = goal[21]
+    goal[19] = min(max(goal[19] - gripper_speed * sign, -1.0), 1.0)
+    goal[20] = min(max(goal[20] + gripper_speed * sign, -1.0), 1.0)
+    for k in range(2):
+        ctrl[gripper_actuators[k]] = gripper_bias[k] + gripper_weight[k] * goal[19 + k]
