@@ -16,6 +16,7 @@ Quaternions returned by this module are (x, y, z, w), robosuite's convention.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -102,12 +103,15 @@ def make(
     antialias: bool = True,
     seed: int | None = None,
     sim: str = "fast",
+    textures: bool = True,
 ) -> LiberoEnv:
     """Build the env for one task. `seed` seeds the env's own RNG, used when reset() is given no
     seed (E_aug offsets); `antialias=False` renders without multisampling (about 1.4x faster).
     `sim`: 'fast' steps the physics with one MuJoCo pass per substep (envs/fast_sim.py), 'exact'
     with robosuite's own step (three passes per substep); they agree to the constraint solver's
-    tolerance, not bit for bit."""
+    tolerance, not bit for bit. `textures=False` compiles the scene without its image textures
+    (140 of a libero_object scene's 230 MB; physics unchanged, bit for bit: bench/memory.py
+    --check-textures), for state-mode envs that never render; such an env refuses to render."""
     spec = get_task(suite, task)
     if obs not in OBS_MODES:
         raise ValueError(f"unknown obs mode {obs!r}; valid: {', '.join(OBS_MODES)}")
@@ -115,7 +119,42 @@ def make(
         raise ValueError(f"unknown sim mode {sim!r}; valid: {', '.join(SIM_MODES)}")
     if not (isinstance(image_size, (int, np.integer)) and 8 <= image_size <= 1024):
         raise ValueError(f"image_size must be an int in 8..1024, got {image_size!r}")
-    return LiberoEnv(spec, obs_mode=obs, image_size=int(image_size), antialias=antialias, seed=seed, sim=sim)
+    if not textures and obs != "state":
+        raise ValueError(f"textures=False is for state-mode envs that never render, not obs={obs!r}")
+    return LiberoEnv(
+        spec, obs_mode=obs, image_size=int(image_size), antialias=antialias, seed=seed, sim=sim, textures=textures
+    )
+
+
+def _strip_file_textures(xml: str) -> str:
+    """The model XML with every image-file texture replaced by a 4x4 flat one of the same name and
+    type (materials still resolve; textures play no part in physics)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(xml)
+    for tex in root.iter("texture"):
+        if any(k.startswith("file") for k in tex.attrib):
+            kept = {k: v for k, v in tex.attrib.items() if k in ("name", "type")}
+            tex.attrib.clear()
+            tex.attrib.update(kept, builtin="flat", width="4", height="4", rgb1="0.6 0.6 0.6", rgb2="0.6 0.6 0.6")
+    return ET.tostring(root, encoding="unicode")
+
+
+@contextlib.contextmanager
+def _compiling_without_textures(active: bool):
+    # robosuite compiles the scene inside the env's constructor (MjSim.from_xml_string), before
+    # any hook of its can be set; patched for that call only (callers hold quiet_stdout's lock).
+    if not active:
+        yield
+        return
+    from robosuite.utils.binding_utils import MjSim
+
+    original = MjSim.__dict__["from_xml_string"]
+    MjSim.from_xml_string = classmethod(lambda cls, xml: original.__func__(cls, _strip_file_textures(xml)))
+    try:
+        yield
+    finally:
+        MjSim.from_xml_string = original
 
 
 class LiberoEnv:
@@ -130,6 +169,7 @@ class LiberoEnv:
         antialias: bool = True,
         seed: int | None = None,
         sim: str = "fast",
+        textures: bool = True,
     ):
         import_robosuite()
         from libero.libero.envs.env_wrapper import ControlEnv
@@ -138,6 +178,7 @@ class LiberoEnv:
         self.obs_mode = obs_mode
         self.image_size = image_size
         self.antialias = antialias
+        self.textures = textures
         self._rng = np.random.default_rng(seed)
         self._init_states = init_states(spec.suite, spec.index)
         # LIBERO samples fixture poses (cabinet, stove, rack, ...) from 2 cm regions with the
@@ -148,7 +189,7 @@ class LiberoEnv:
         rng_state = np.random.get_state()
         np.random.seed(FIXTURE_SEED)
         try:
-            with quiet_stdout():
+            with quiet_stdout(), _compiling_without_textures(not textures):
                 wrapper = ControlEnv(
                     bddl_file_name=spec.bddl_file,
                     use_camera_obs=False,
@@ -425,6 +466,8 @@ class LiberoEnv:
     def _renderer(self, size: int) -> mujoco.Renderer:
         # Built on first use, so state-mode envs pay for a GL context only if they render.
         if size not in self._renderers:
+            if not self.textures:
+                raise RuntimeError(f"{self!r} was built without textures (textures=False): it does not render")
             try:
                 self._renderers[size] = mujoco.Renderer(self._model, height=size, width=size)
             except Exception as e:

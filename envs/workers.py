@@ -2,8 +2,14 @@
 
 Each worker is a spawned process (one MuJoCo thread: OMP_NUM_THREADS=1 and MUJOCO_GL are set in
 its environment before it imports anything) that builds the env for a job's (suite, task, obs,
-image_size, antialias, sim) once and reuses it for later jobs with the same key. The pool knows nothing
-of what an episode does: `episode_fn(env, job)` is any picklable top-level function.
+image_size, antialias, sim, textures) once and reuses it for later jobs with the same key. The pool
+knows nothing of what an episode does: `episode_fn(env, job)` is any picklable top-level function.
+
+Memory: a worker keeps one env (`max_envs_per_worker`; a LIBERO scene's compiled model is ~230 MB,
+its textures 140 of them) and after building one hands back what the build left behind
+(`release_build_memory`): about 1.6 GB -> 0.73 GB resident for a 4-task libero_object evaluation
+worker (bench/memory.py). Jobs arrive task by task and the pool gives a worker the jobs of the env
+it holds first, so keeping one env rebuilds nothing in rollouts or evaluations.
 
 Every job yields exactly one Result: a worker that crashes (segfault, os._exit) or hangs past
 `timeout_s` is killed and replaced, and its job is retried (`retries` times) or reported failed with
@@ -15,6 +21,9 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import ctypes
+import gc
+import glob
 import multiprocessing as mp
 import os
 import signal
@@ -44,6 +53,7 @@ class Job:
     image_size: int = 128
     antialias: bool = True
     sim: str = "fast"  # the env's physics stepping (envs/fast_sim.py): 'fast' or 'exact'
+    textures: bool = True  # False: a state-mode env without image textures, for jobs that never render
     payload: Any = None  # whatever episode_fn needs (policy path, horizon, ...)
     job_id: Any = None  # set by the pool to the job's position when None
     attempt: int = 1  # set by the pool: 1, then 2.. on retries after a crash/hang
@@ -52,7 +62,7 @@ class Job:
     def env_key(self) -> tuple | None:
         if self.suite is None:
             return None
-        return (self.suite, self.task, self.obs, self.image_size, self.antialias, self.sim)
+        return (self.suite, self.task, self.obs, self.image_size, self.antialias, self.sim, self.textures)
 
 
 @dataclass
@@ -66,6 +76,27 @@ class Result:
     worker_pid: int | None = None
     seconds: float = 0.0  # wall time of the last attempt
     history: list[str] = field(default_factory=list)  # errors of earlier attempts
+
+
+def release_build_memory() -> None:
+    """Give back what building an env leaves in a process. MuJoCo keeps the model it last parsed
+    from XML (its compiler's mjCModel, every decoded texture and mesh: ~250 MB for a libero_object
+    scene) until the next XML load, for mj_saveLastXML, which nothing here calls (robosuite's
+    MjModel.get_xml, unused, would fail after this); glibc keeps the pages the compiler and an
+    evicted env freed (~300 MB after a second build). mj_freeLastXML is not in MuJoCo's Python
+    bindings; each step is skipped where its library is not found."""
+    gc.collect()  # an evicted env's model is freed with its robosuite object graph (cycles)
+    try:
+        import mujoco
+
+        for path in glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")):
+            ctypes.CDLL(path).mj_freeLastXML()
+    except (ImportError, OSError, AttributeError):
+        pass
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _worker_main(conn, episode_fn: Callable, max_envs: int) -> None:
@@ -95,7 +126,9 @@ def _worker_main(conn, episode_fn: Callable, max_envs: int) -> None:
                         image_size=job.image_size,
                         antialias=job.antialias,
                         sim=job.sim,
+                        textures=job.textures,
                     )
+                    release_build_memory()
                 envs.move_to_end(key)
                 env = envs[key]
             value = episode_fn(env, job)
@@ -184,7 +217,7 @@ class WorkerPool:
         *,
         timeout_s: float = 600.0,
         retries: int = 1,
-        max_envs_per_worker: int = 2,
+        max_envs_per_worker: int = 1,
         mujoco_gl: str | None = None,
     ):
         if n_workers < 1:

@@ -100,6 +100,8 @@ def evaluate(
                     obs=res.obs_mode,
                     image_size=res.image_size,
                     sim=sim,
+                    # an episode that renders nothing needs no textures (140 MB of a worker's memory)
+                    textures=res.obs_mode != "state" or video is not None,
                     job_id=(task.index, j),
                     payload=EpisodeSpec(
                         res.spec, horizon=horizon, record=False, video_path=video, video_size=video_size
