@@ -101,6 +101,7 @@ def test_hash_is_stable_and_cached():
     assert stages_code() == stages_code()
 
 
+@pytest.mark.slow
 def test_comment_in_a_module_changes_exactly_the_stages_that_import_it(tree):
     """For every stage and every module of its set, a comment line added to that module changes the
     stage's code hash and key; for every stage whose set lacks the module, nothing changes."""
@@ -220,6 +221,7 @@ def test_a_body_outside_the_project_modules_is_hashed_too():
 _STUCK = "def stuck(cfg, out):\n    from envs.eaug import EAug\n    return EAug, 0.5, (1, 'a')\n"
 
 
+@pytest.mark.slow
 def test_hashes_are_the_same_in_another_process():
     ns: dict = {}
     exec(_STUCK, ns)
@@ -327,6 +329,7 @@ print(json.dumps(results))
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="the probe forks")
 def test_runtime_imports_are_within_the_derived_set():
     """In a fresh interpreter (flows.stages not imported): run the body's own import statements, then

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from envs.eaug import EAug
 from envs.workers import WorkerPool
@@ -30,6 +31,8 @@ EAUG = EAug(magnitude=0.03)
 # differed; another that needs a multi-object redraw; one accepted at the first try.
 CASES = [(1, 6871704), (5, 1005), (0, 1000)]
 REPO = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.slow  # each test starts two simulator processes: ~50-90 s
 
 _CHILD = """
 import json, sys

@@ -122,6 +122,7 @@ def test_state_obs_keys_shapes_dtypes(env):
         env.object_pose("soup")
 
 
+@pytest.mark.slow
 def test_reset_to_init_state_is_reproducible(env):
     env.reset(3)
     first = env.get_state()
@@ -159,6 +160,7 @@ def test_reset_to_round_trips_and_replays_exactly(env):
         env.reset_to(start[:-1])
 
 
+@pytest.mark.slow
 def test_eaug_deterministic_bounded_z_kept(env):
     ea = EAug(magnitude=0.03)
     env.reset(2)

@@ -24,6 +24,7 @@ def pool():
         yield p
 
 
+@pytest.mark.slow
 def test_expert_succeeds_on_official_states(pool):
     r = evaluate("expert", SUITE, tasks=[0], episodes=2, pool=pool)
     assert r["protocol"] == "libero" and r["horizon"] == 600 and r["settle_steps"] == 5
@@ -35,6 +36,7 @@ def test_expert_succeeds_on_official_states(pool):
     json.dumps(r)  # JSON-ready
 
 
+@pytest.mark.slow
 def test_videos_of_the_first_episodes_decode_right_way_up(pool, tmp_path):
     r = evaluate(
         ZeroActor, SUITE, tasks=[0], episodes=2, horizon=4, videos=1, video_dir=tmp_path / "v", video_size=64, pool=pool
@@ -56,6 +58,7 @@ def test_failing_actor_scores_zero_with_reason_horizon(pool):
     assert r["tasks"][0]["failures"] == {"horizon": 2} and r["env_steps"] == 6
 
 
+@pytest.mark.slow
 def test_eaug_view_offsets_deterministic_and_same_for_base_and_ema(pool):
     kw = dict(tasks=[0], episodes=2, horizon=1, eaug=EAug(magnitude=0.02), pool=pool, seed=3)
     a = evaluate(ZeroActor, SUITE, **kw)
@@ -76,6 +79,7 @@ def test_bad_video_arguments(tmp_path):
         evaluate(str(tmp_path / "missing.pt"), SUITE)
 
 
+@pytest.mark.slow
 def test_cli_eval_writes_json_and_refuses_to_overwrite(tmp_path):
     from flows.cli import app
 

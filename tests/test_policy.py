@@ -315,6 +315,7 @@ def test_load_policy_bad_files(tmp_path):
         load_policy(other)
 
 
+@pytest.mark.slow
 def test_minilm_embeddings():
     """The real all-MiniLM-L6-v2 (skipped where not installed): 384-d, unit norm, cached per text."""
     from seil_core import language

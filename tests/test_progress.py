@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from flows.progress import Progress, StageProgress, say
 
 REPO = Path(__file__).resolve().parents[1]
@@ -174,6 +176,7 @@ print("RESULT " + json.dumps({
 """
 
 
+@pytest.mark.slow
 def test_logs_and_progress_artifact_reach_the_prefect_api(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_LOGGING")}
     env["PREFECT_HOME"] = str(tmp_path / "prefect")

@@ -54,6 +54,7 @@ def test_readme_results_tables_come_from_committed_reports():
     assert not stray, f"README table lines found in no committed report.md: {stray}"
 
 
+@pytest.mark.slow
 def test_results_readme_tables_come_from_committed_reports():
     """results/README.md: every table line that reports a success rate is a line of a committed
     report (its other tables, such as the scale against the paper, quote no result)."""

@@ -62,6 +62,7 @@ def expert_store(pool, tmp_path_factory):
     )
 
 
+@pytest.mark.slow
 def test_expert_rollouts_recorded_as_successes_and_replay(expert_store):
     store = expert_store
     assert isinstance(store, TrajectoryStore) and store.verify() and len(store) == 2
@@ -87,6 +88,7 @@ def test_expert_rollouts_recorded_as_successes_and_replay(expert_store):
         env.close()
 
 
+@pytest.mark.slow
 def test_failing_actor_recorded_with_reason_horizon(pool, tmp_path):
     store = record_rollouts(
         ZeroActor,
@@ -135,6 +137,7 @@ def test_policy_errors_end_the_episode_or_are_lost(pool, tmp_path):
     assert not list(tmp_path.glob(".b.zarr*"))  # the temporary store beside it is gone too
 
 
+@pytest.mark.slow
 def test_eaug_offsets_recorded_bounded_and_deterministic(pool, tmp_path):
     def run(name, **kw):
         args = dict(tasks=[0], episodes=2, horizon=2, eaug=EAug(magnitude=0.02), first_frame_size=32, pool=pool, seed=7)
@@ -178,6 +181,7 @@ def test_base_and_ema_roll_out_at_once_into_their_stores(pool, tmp_path):
     assert {m.seed for m in base.metas()}.isdisjoint(m.seed for m in ema.metas())
 
 
+@pytest.mark.slow
 def test_trained_checkpoint_rolls_out_base_and_ema(pool, expert_store, tmp_path):
     from seil_core.evaluate import evaluate
     from seil_core.train import train
@@ -219,6 +223,7 @@ def test_trained_checkpoint_rolls_out_base_and_ema(pool, expert_store, tmp_path)
         record_rollouts(ckpt, SUITE, tasks=[3], out=tmp_path / "x.zarr")
 
 
+@pytest.mark.slow
 def test_rollouts_are_identical_whatever_the_worker_count(pool, expert_store, tmp_path):
     """A checkpoint's rollouts (E_aug offsets, every action and state) are bit-identical from two
     workers sharing the episodes in completion order and from one fresh worker: results do not
@@ -329,6 +334,7 @@ def test_policy_checked_against_suite_tasks_and_obs_mode(monkeypatch, tmp_path):
     assert len(result.output.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_cli_rollout_writes_a_store(tmp_path):
     out = tmp_path / "cli.zarr"
     result = CliRunner().invoke(

@@ -13,10 +13,13 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zarr
 from conftest import make_episode
 
 from seil_core.store import TrajectoryStore
+
+pytestmark = pytest.mark.slow  # 24 child processes killed one after another: ~70 s
 
 KILLS = 24
 _expected: dict[int, object] = {}

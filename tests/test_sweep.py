@@ -199,6 +199,7 @@ except KeyboardInterrupt:
 """
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_records_the_run_as_stopped(tmp_path):
     _write(tmp_path / "tiny.yaml", TINY_RUN)
     sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)

@@ -57,6 +57,7 @@ def test_exception_is_a_failed_result_with_traceback():
     assert good.ok and good.worker_pid == bad.worker_pid  # the worker lived on
 
 
+@pytest.mark.slow
 def test_crash_retried_then_reported():
     with WorkerPool(2, episode, timeout_s=60, retries=1) as pool:
         results = pool.run(
@@ -75,6 +76,7 @@ def test_crash_retried_then_reported():
     assert fine.ok
 
 
+@pytest.mark.slow
 def test_hang_times_out_retried_or_reported():
     with WorkerPool(2, episode, timeout_s=3, retries=1) as pool:
         t0 = time.monotonic()
