@@ -18,6 +18,12 @@ artifact at the stage's output path against the stage's manifest (`<output>.stag
 content fingerprint). A missing, unfinished, overwritten or foreign artifact makes the flow refresh
 the cache, so the producer re-runs, and since its fingerprint feeds the keys of every stage after
 it, they re-run too.
+
+An Artifact in memory holds the paths the flow gave (absolute); the manifest and the stage index
+record them relative to their own folder (seil_core/artifacts.py: the manifest names its output
+`policy`, its checkpoint `policy/checkpoint-2000.pt`, the index `../runs/<name>/round-000/policy`),
+so a root moved or copied elsewhere keeps its cache, and they read absolute paths as they are
+(manifests and indexes written before).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import ast
 import hashlib
 import inspect
 import json
+import os
 import textwrap
 import types
 from collections.abc import Callable, Iterable, Iterator
@@ -37,7 +44,7 @@ from typing import Any, Literal
 import pydantic
 from prefect.cache_policies import CachePolicy
 
-from seil_core.artifacts import write_json
+from seil_core.artifacts import RecordPath, resolve, write_json
 from seil_core.store import atomic_output
 
 Kind = Literal["store", "checkpoint", "selector", "json"]
@@ -53,6 +60,36 @@ class Artifact(pydantic.BaseModel):
     started: float = 0.0  # epoch seconds when that body started
     info: dict[str, Any] = {}  # small summary for logs and tables (episodes, success rate, ...)
     reused_from: str | None = None  # copied from another run's output with the same key (not computed)
+
+    def recorded(self) -> dict[str, Any]:
+        """The artifact as a record holds it (`model_dump`), its paths as RecordPath, which
+        `write_json` writes relative to the record's folder: `path`, `reused_from` and every info
+        value that names a path in the artifact (a checkpoint in a policy folder)."""
+        data = self.model_dump()
+        data["path"] = RecordPath(self.path)
+        if self.reused_from is not None:
+            data["reused_from"] = RecordPath(self.reused_from)
+        data["info"] = {k: RecordPath(v) if _inside(v, self.path) else v for k, v in self.info.items()}
+        return data
+
+    @classmethod
+    def from_record(cls, data: dict[str, Any], folder: str | Path) -> Artifact:
+        """The artifact a record in `folder` holds (`recorded`), its paths resolved against `folder`;
+        a record with absolute paths (written before they were relative) as it is."""
+        artifact = cls.model_validate(data)
+        path = resolve(artifact.path, folder)
+        info = {k: resolve(v, folder) if _inside(v, artifact.path) else v for k, v in artifact.info.items()}
+        reused = None if artifact.reused_from is None else resolve(artifact.reused_from, folder)
+        return artifact.model_copy(update={"path": path, "info": info, "reused_from": reused})
+
+
+def _inside(value: Any, path: str) -> bool:
+    """True when `value` is a path in (or at) the artifact at `path` (both absolute, or both relative
+    as a record holds them)."""
+    if not isinstance(value, str) or not value or "://" in value or "://" in path:
+        return False
+    value, path = os.path.abspath(value), os.path.abspath(path)
+    return value == path or value.startswith(path.rstrip("/") + "/")
 
 
 def _hash_files(path: Path) -> str | None:
@@ -359,18 +396,20 @@ def manifest_path(out: str | Path) -> Path:
 
 
 def write_manifest(artifact: Artifact, key: str) -> None:
-    write_json(manifest_path(artifact.path), {"key": key, "artifact": artifact.model_dump()})
+    """`<output>.stage.json`: the key and the artifact, its paths relative to the manifest's folder."""
+    write_json(manifest_path(artifact.path), {"key": key, "artifact": artifact.recorded()})
 
 
 def valid_output(out: str | Path, key: str) -> Artifact | None:
-    """The artifact at `out` if a previous run of the same stage (same key) made exactly it."""
+    """The artifact at `out` if a previous run of the same stage (same key) made exactly it (its
+    paths absolute again: resolved against the manifest's folder)."""
     mp = manifest_path(out)
     try:
         manifest = json.loads(mp.read_text())
-        artifact = Artifact.model_validate(manifest["artifact"])
-    except (OSError, ValueError, KeyError, pydantic.ValidationError):
+        artifact = Artifact.from_record(manifest["artifact"], mp.parent)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, pydantic.ValidationError):
         return None
-    if manifest.get("key") != key or Path(artifact.path) != Path(out):
+    if manifest.get("key") != key or os.path.abspath(artifact.path) != os.path.abspath(out):
         return None
     if fingerprint_of(artifact.kind, out) != artifact.fingerprint:
         return None
@@ -399,32 +438,43 @@ def _index_file(index: str | Path, key: str) -> Path:
     return Path(index) / f"{key}.json"
 
 
-def record_output(index: str | Path, key: str, out: str | Path) -> None:
-    """Remember that `out` holds a finished output of `key`."""
-    f = _index_file(index, key)
-    f.parent.mkdir(parents=True, exist_ok=True)
+def _indexed(f: Path) -> list[str]:
+    """The outputs an index file lists, absolute (recorded relative to the index folder, or absolute
+    by indexes written before); [] for a missing or unreadable one."""
     try:
         paths = json.loads(f.read_text())
     except (OSError, ValueError):
-        paths = []
+        return []
+    if not isinstance(paths, list):
+        return []
+    folder = f.parent.resolve()
+    return [resolve(p, folder) for p in paths if isinstance(p, str)]
+
+
+def record_output(index: str | Path, key: str, out: str | Path) -> None:
+    """Remember that `out` holds a finished output of `key` (relative to the index folder)."""
+    f = _index_file(Path(index).resolve(), key)  # relative between resolved paths, as _indexed reads them
+    f.parent.mkdir(parents=True, exist_ok=True)
     out = str(Path(out).resolve())
-    paths = [p for p in paths if p != out] + [out]
-    write_json(f, paths, indent=None)
+    paths = [p for p in _indexed(f) if p != out] + [out]
+    write_json(f, [RecordPath(p) for p in paths], indent=None)
 
 
 def find_reusable(index: str | Path, key: str, out: str | Path) -> Artifact | None:
     """A finished output of `key` elsewhere under the root that is still exactly what it was."""
-    try:
-        paths = json.loads(_index_file(index, key).read_text())
-    except (OSError, ValueError):
-        return None
-    here = Path(out).resolve()
-    for p in reversed(paths):
-        if Path(p) != here:
+    here = str(Path(out).resolve())
+    for p in reversed(_indexed(_index_file(index, key))):
+        if p != here:
             artifact = valid_output(p, key)
             if artifact is not None:
                 return artifact
     return None
+
+
+def _moved(value: str, src: str, out: str | Path) -> str:
+    """`value`, a path in the artifact at `src`, as the same path in its copy at `out`."""
+    rel = os.path.relpath(os.path.abspath(value), os.path.abspath(src))
+    return str(out) if rel == "." else os.path.join(str(out), rel)
 
 
 def copy_artifact(src: Artifact, out: str | Path, started: float, seconds: float) -> Artifact:
@@ -440,10 +490,7 @@ def copy_artifact(src: Artifact, out: str | Path, started: float, seconds: float
     fp = fingerprint_of(src.kind, out)
     if fp != src.fingerprint:
         raise RuntimeError(f"copy of {src.path} to {out} changed its fingerprint ({src.fingerprint} -> {fp})")
-    info = {
-        k: (str(out) + v[len(src.path) :] if isinstance(v, str) and v.startswith(src.path) else v)
-        for k, v in src.info.items()
-    }
+    info = {k: (_moved(v, src.path, out) if _inside(v, src.path) else v) for k, v in src.info.items()}
     return Artifact(
         kind=src.kind, path=str(out), fingerprint=fp, started=started, seconds=seconds, info=info, reused_from=src.path
     )

@@ -120,14 +120,16 @@ def round_task_runner(dask_address: str | None = None):
 
 def _stage_record(artifact: Artifact, cached: bool) -> dict[str, Any]:
     """A stage's line in the run summary: cached (Prefect), reused (copied from another run) or
-    computed, with its body's start and duration."""
+    computed, with its body's start and duration. Its paths (output, source of a copy, the info's
+    checkpoint) are RecordPaths: summary.json holds them relative to the run folder."""
+    recorded = artifact.recorded()
     return {
         "cached": cached,
-        "reused_from": artifact.reused_from,
+        "reused_from": recorded["reused_from"],
         "seconds": artifact.seconds,
         "started": artifact.started,
-        "info": artifact.info,
-        "path": artifact.path,
+        "info": recorded["info"],
+        "path": recorded["path"],
     }
 
 

@@ -28,7 +28,7 @@ import pydantic
 from prefect import flow, get_run_logger
 
 from flows.stages import say, stages_code
-from seil_core.artifacts import write_json
+from seil_core.artifacts import RecordPath, resolve, write_json
 from seil_core.config import (
     ConfigError,
     RunConfig,
@@ -205,9 +205,9 @@ def sweep(
     artifacts = run_root(root)
     folder = Path(artifacts.path("sweeps", name))
     folder.mkdir(parents=True, exist_ok=True)
-    record = {
+    record = {  # its paths (RecordPath) are written relative to the sweep folder: ../../runs/<run>
         "name": name,
-        "config_path": str(config_path),
+        "config_path": RecordPath(config_path),
         "config": cfg.model_dump(),
         "rows": list(cfg.rows),
         "started": time.time(),
@@ -217,7 +217,7 @@ def sweep(
         record["runs"].append(
             {
                 "run": r.run,
-                "run_dir": artifacts.run_dir(r.run),
+                "run_dir": RecordPath(artifacts.run_dir(r.run)),
                 "suite": r.suite,
                 "shots": r.shots,
                 "row": r.row,
@@ -295,14 +295,19 @@ def collect(name: str, root: str | Path = "artifacts", results: str | Path = "re
 
     `root` is a cache: a committed run whose folder under it is gone (a fresh clone) or unfinished
     is kept as it is, when it was finished with the same config by the current code. A committed run
-    made by other code or another config is removed, so no copy outlives the code that made it."""
-    sweep = json.loads((Path(root) / "sweeps" / name / "sweep.json").read_text())
-    configs = {r.run: r.config for r in load_sweep(sweep["config_path"])[1]}
+    made by other code or another config is removed, so no copy outlives the code that made it.
+    The copy's paths (config_path, run_dir) are relative to its own folder, as sweep.json's are."""
+    folder = Path(root) / "sweeps" / name
+    sweep = json.loads((folder / "sweep.json").read_text())
+    config_path = recorded_path(sweep["config_path"], folder)
+    configs = {r.run: r.config for r in load_sweep(config_path)[1]}
+    sweep["config_path"] = RecordPath(config_path)
     out = Path(results) / "sweeps" / name
     out.mkdir(parents=True, exist_ok=True)
     for entry in sweep["runs"]:
-        src, dst = Path(entry["run_dir"]), Path(results) / "runs" / entry["run"]
-        entry["run_dir"] = str(dst)
+        src = recorded_path(entry["run_dir"], folder, Path(root) / "runs" / entry["run"])
+        dst = Path(results) / "runs" / entry["run"]
+        entry["run_dir"] = RecordPath(dst)
         cfg = configs[entry["run"]]
         if finished(src, cfg):
             shutil.rmtree(dst, ignore_errors=True)
@@ -316,5 +321,17 @@ def collect(name: str, root: str | Path = "artifacts", results: str | Path = "re
             shutil.rmtree(dst, ignore_errors=True)
             if entry["status"] == "finished":
                 entry["status"] = "not finished by the current stage code"
-    (out / "sweep.json").write_text(json.dumps(sweep, indent=1) + "\n")
+    write_json(out / "sweep.json", sweep)
     return sweep
+
+
+def recorded_path(recorded: str, folder: Path, default: Path | None = None) -> Path:
+    """A path that the sweep.json in `folder` records: relative to `folder`, or, in sweep.json files
+    written before that rule, absolute or (`collect`'s copies) relative to the working directory.
+    The first of those readings that exists, else `default` (where the layout puts it), else the
+    reading by the current rule."""
+    found = Path(resolve(recorded, folder))
+    for candidate in (found, Path(recorded), default):
+        if candidate is not None and candidate.exists():
+            return candidate
+    return default if default is not None else found

@@ -22,12 +22,22 @@ zarr's fsspec-backed store. A run is reconstructed from its folder alone:
 Every `.zarr` is a `seil_core.store.TrajectoryStore`; a finished one carries a checksum manifest
 and a fingerprint over it, which is how a later stage checks that an input is exactly the one it
 expects (and how every reader refuses a damaged one).
+
+Paths in records and reports (stage manifests, the stage index, summary.json, sweep.json, the
+evaluation JSONs, report.md and the CSVs) are relative to the folder of the file that holds them,
+POSIX-style (`round-000/policy`, `../../runs/<name>`), never a machine's absolute path: a run or
+sweep folder copied or moved keeps its records valid, and an output copied beside its neighbours
+(a stage reused from another run) points at its own neighbours. A writer puts a `RecordPath` into
+the data and `write_json` writes it relative to the file's folder; a reader resolves a recorded
+path against the folder it read it from (`resolve`), and an absolute one, as records written before
+this rule hold, as it is.
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import os
 import re
 from pathlib import Path
 from typing import Any, Literal
@@ -39,11 +49,58 @@ from seil_core.store import StoreError, TrajectoryStore, _is_local, _local, atom
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
+def relative(path: str | Path, folder: str | Path) -> str:
+    """`path` as a record in `folder` holds it: relative to `folder` (POSIX separators, `..` where it
+    lies outside), both taken as they are spelled (not through symlinks), a relative `path` from the
+    working directory. A URL (s3://...) is no machine's path and stays as it is."""
+    if "://" in str(path):
+        return str(path)
+    return Path(os.path.relpath(os.path.abspath(path), os.path.abspath(folder))).as_posix()
+
+
+def resolve(recorded: str | Path, folder: str | Path) -> str:
+    """A path read from a record in `folder`: relative ones against `folder` (normalised); an
+    absolute one (a record written before paths were relative) or a URL as it is."""
+    recorded = str(recorded)
+    if "://" in recorded or os.path.isabs(recorded):
+        return recorded
+    return os.path.normpath(os.path.join(folder, recorded))
+
+
+class RecordPath(str):
+    """A path going into a record: in memory the text as given (`path` + `suffix`, so code that uses
+    it as a path or shows it sees what it saw before), and `write_json` writes it relative to the
+    folder of the file it writes (`relative`), `suffix` after it (a label such as "ckpt.pt (EMA)")."""
+
+    def __new__(cls, path: str | Path, suffix: str = "") -> RecordPath:
+        self = super().__new__(cls, f"{path}{suffix}")
+        self.path, self.suffix = str(path), suffix
+        return self
+
+    def __reduce__(self):
+        return (RecordPath, (self.path, self.suffix))
+
+    def relative_to_folder(self, folder: str | Path) -> str:
+        return relative(self.path, folder) + self.suffix
+
+
+def _with_relative_paths(data: Any, folder: Path) -> Any:
+    """`data` with every RecordPath in it (in dicts, lists, tuples) as its text relative to `folder`."""
+    if isinstance(data, RecordPath):
+        return data.relative_to_folder(folder)
+    if isinstance(data, dict):
+        return {k: _with_relative_paths(v, folder) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [_with_relative_paths(v, folder) for v in data]
+    return data
+
+
 def write_json(path: str | Path, data: Any, *, indent: int | None = 1) -> Path:
     """`data` as JSON at the local `path`, written beside it and moved into place: a reader (or a
-    crash) never sees half a file. Values JSON does not know (paths, datetimes) are written as str."""
+    crash) never sees half a file. A `RecordPath` in it is written relative to the file's folder
+    (module docstring); other values JSON does not know (paths, datetimes) are written as str."""
     path = Path(path)
-    text = json.dumps(data, indent=indent, default=str) + "\n"
+    text = json.dumps(_with_relative_paths(data, path.parent), indent=indent, default=str) + "\n"
     with atomic_output(path) as tmp:
         Path(tmp).write_text(text)
     return path

@@ -143,9 +143,11 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     ]
     done = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout + done.stderr
-    record = json.loads((tmp_path / "art" / "sweeps" / "mini" / "sweep.json").read_text())
+    sweep_folder = tmp_path / "art" / "sweeps" / "mini"
+    record = json.loads((sweep_folder / "sweep.json").read_text())
     assert [(r["row"], r["status"]) for r in record["runs"]] == [("ascending", "finished"), ("uniform", "finished")]
-    first, second = (json.loads((Path(r["run_dir"]) / "summary.json").read_text()) for r in record["runs"])
+    # run folders are recorded relative to the sweep folder
+    first, second = (json.loads((sweep_folder / r["run_dir"] / "summary.json").read_text()) for r in record["runs"])
     # The second row differs only in the scheme: everything up to round 0's rollouts is copied...
     shared = {
         "expert-demos": second["run_stages"]["expert-demos"],
@@ -163,7 +165,7 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     assert again.stdout.count("finished before, not rerun") == 2, again.stdout
     # A run finished by other stage code re-enters evolve; its stages, whose keys still hold, are
     # not recomputed (Prefect's cache), and its summary then names the current code.
-    summary_path = Path(record["runs"][0]["run_dir"]) / "summary.json"
+    summary_path = sweep_folder / record["runs"][0]["run_dir"] / "summary.json"
     stale = {**first, "code": "0123456789abcdef"}
     summary_path.write_text(json.dumps(stale))
     third = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
@@ -316,7 +318,9 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
     got = collect("mini", root=art, results=results)
     assert [e["status"] for e in got["runs"]] == ["finished"] * 4 + ["not run (seed not selected)"] * 2
     assert all(e["run_dir"] == str(results / "runs" / e["run"]) for e in got["runs"])
-    assert json.loads((results / "sweeps" / "mini" / "sweep.json").read_text()) == got
+    written = json.loads((results / "sweeps" / "mini" / "sweep.json").read_text())  # paths relative to its folder
+    assert [e["run_dir"] for e in written["runs"]] == [f"../../runs/{e['run']}" for e in got["runs"]]
+    assert written["config_path"] == os.path.relpath(cfg_path, results / "sweeps" / "mini")
     assert all((d / "summary.json").is_file() for d in old)  # kept: the cache is gone, the code the same
     for src in new:  # copied: the records, not the outputs
         dst = results / "runs" / src.name

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from seil_core.artifacts import write_json
+from seil_core.artifacts import RecordPath, write_json
 
 from .plots import plot
 from .summary import prefect_share, stage_rows, success_table
@@ -24,8 +24,12 @@ def markdown(summary: dict) -> str:
 
 
 def publish(summary: dict[str, Any], run_dir: Path) -> None:
-    """Write summary.json, report.md and sr.png under the run folder and post the table to Prefect."""
+    """Write summary.json, report.md and sr.png under the run folder and post the table to Prefect.
+    summary.json holds its paths relative to the run folder (its `run_dir` is "."; the stage records'
+    RecordPaths, flows/evolve.py); the dict keeps them as given."""
     summary["prefect_share"] = prefect_share(summary)
+    if isinstance(summary.get("run_dir"), (str, Path)) and not isinstance(summary["run_dir"], RecordPath):
+        summary["run_dir"] = RecordPath(summary["run_dir"])
     write_json(run_dir / "summary.json", summary)
     (run_dir / "report.md").write_text(markdown(summary) + "\n")
     plot(summary, run_dir / "sr.png")
@@ -38,7 +42,7 @@ def publish(summary: dict[str, Any], run_dir: Path) -> None:
         description=f"SEIL run {summary['name']}: success rate per round (%)",
     )
     create_markdown_artifact(
-        markdown(summary) + f"\n\nPlot: `{run_dir / 'sr.png'}`",
+        markdown(summary) + f"\n\nPlot: `sr.png` in the run folder (`runs/{summary['name']}` under the artifact root)",
         key=f"{key}-report",
         description=f"SEIL run {summary['name']}: rounds, stage times",
     )

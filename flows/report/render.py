@@ -8,9 +8,11 @@ import statistics
 from collections.abc import Iterable
 from pathlib import Path
 
+from seil_core.artifacts import relative
+
 from .orderings import orderings
 from .plots import plot_name, write_plots
-from .runs import Sweep, load
+from .runs import Run, Sweep, load, shown_path
 from .summary import LAST, METHODS, MODEL_TITLES, MODELS, VIEW_TITLES, VIEWS, stage_rows
 from .tables import Stat, _pct, _unique, by_round, groups, settings, stage_stats, stat, table1, table1_row
 
@@ -170,10 +172,29 @@ def missing_markdown(sweep: Sweep) -> list[str]:
     return lines + _md_table(
         ["run", "suite", "shots", "row", "seed", "folder", "why"],
         [
-            [r.name, r.suite, str(r.shots), r.row, str(r.seed), f"`{r.folder}`", _cell_text(r.why) or "no summary.json"]
+            [
+                r.name,
+                r.suite,
+                str(r.shots),
+                r.row,
+                str(r.seed),
+                f"`{_folder_text(sweep, r)}`",
+                _cell_text(r.why) or "no summary.json",
+            ]
             for r in sweep.missing
         ],
     )
+
+
+def _folder_text(sweep: Sweep, run: Run) -> str:
+    """A run's folder relative to the folder reported (as sweep.json records it: ../../runs/RUN)."""
+    return relative(run.folder, sweep.folder) if sweep.folder is not None else Path(run.folder).as_posix()
+
+
+def _reused_text(run: Run, stage: dict) -> str:
+    """Where a stage's output was copied from, relative to the run folder (summary.json's own form;
+    an absolute path of an older summary relative to the run_dir it recorded)."""
+    return shown_path(stage.get("reused_from"), run.folder, run.summary.get("run_dir"))
 
 
 def _cell_text(text: str) -> str:
@@ -258,7 +279,7 @@ def write_csvs(sweep: Sweep, out: Path) -> None:
         out / "stages.csv",
         ["run", "round", "stage", "seconds", "cached", "reused"],
         [
-            [r.name, s["round"], s["stage"], f"{s['seconds']:.2f}", s["cached"], s.get("reused_from") or ""]
+            [r.name, s["round"], s["stage"], f"{s['seconds']:.2f}", s["cached"], _reused_text(r, s)]
             for r in sweep.finished
             for s in stage_rows(r.summary)
         ],

@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from seil_core.artifacts import relative, resolve
 from seil_core.config import nest
 from seil_core.errors import SeilError
 
@@ -32,11 +34,13 @@ class Run:
 
 @dataclass(frozen=True)
 class Sweep:
-    """Runs sorted by suite, shots, row (in the sweep's order) and seed; `rows` in the sweep's order."""
+    """Runs sorted by suite, shots, row (in the sweep's order) and seed; `rows` in the sweep's order;
+    `folder`: the sweep or run folder read (the report shows paths relative to it)."""
 
     name: str
     rows: list[str]
     runs: list[Run]
+    folder: Path | None = None
 
     @property
     def finished(self) -> list[Run]:
@@ -75,7 +79,7 @@ def _load_run(folder: Path) -> Sweep:
         run = Run(summary["name"], cfg["suite"], int(cfg["demos"]["shots"]), "run", int(cfg["seed"]), folder, summary)
     except (KeyError, TypeError, ValueError) as e:
         raise ReportError(f"{path}: no usable name, config.suite, config.demos.shots, config.seed ({e!r})") from e
-    return Sweep(run.name, ["run"], [run])
+    return Sweep(run.name, ["run"], [run], folder)
 
 
 def _load_sweep(folder: Path) -> Sweep:
@@ -97,7 +101,7 @@ def _load_sweep(folder: Path) -> Sweep:
         )
     order = {row: i for i, row in enumerate(rows)}
     runs.sort(key=lambda r: (r.suite, r.shots, order[r.row], r.seed, r.name))
-    return Sweep(name, rows, runs)
+    return Sweep(name, rows, runs, folder)
 
 
 def _sweep_run(sweep_folder: Path, entry: dict) -> Run:
@@ -125,11 +129,31 @@ def _sweep_run(sweep_folder: Path, entry: dict) -> Run:
 
 
 def _run_folder(sweep_folder: Path, entry: dict) -> Path:
-    """The run's folder: `run_dir` as sweep.json has it or, where that holds no summary (a relative
-    path read from another working directory, an artifact root copied elsewhere), the run's place in
-    the artifact layout beside the sweep, ROOT/runs/RUN. A run with neither is missing."""
-    written = Path(entry["run_dir"])
-    for folder in (written, sweep_folder.parent.parent / "runs" / entry["run"]):
+    """The run's folder: `run_dir` as sweep.json records it, relative to the sweep folder
+    (../../runs/RUN); where that holds no summary, the run's place in the artifact layout beside the
+    sweep, ROOT/runs/RUN (an absolute run_dir of a record written before paths were relative, on a
+    root since moved or copied to another machine), then the recorded path read from the working
+    directory (older `collect` copies: results/runs/RUN). A run with none of them is missing, at the
+    first place it would be: its recorded place, or the layout's for an absolute one."""
+    recorded = str(entry["run_dir"])
+    layout = sweep_folder.parent.parent / "runs" / entry["run"]
+    beside = Path(resolve(recorded, sweep_folder))
+    for folder in (beside, layout, Path(recorded)):
         if (folder / "summary.json").is_file():
             return folder
-    return written
+    return layout if os.path.isabs(recorded) else beside
+
+
+def shown_path(path: str | Path | None, folder: Path, recorded_in: str | Path | None = None) -> str:
+    """A path as the report shows it: relative to `folder`, the run or sweep folder it reports, so
+    the text is the same wherever the folder lies and wherever the report is written. `path` as a
+    record in `folder` holds it (relative: shown as it is) or absolute (a record written before paths
+    were relative): then relative to `recorded_in`, the absolute place of `folder` when it was
+    written (a summary's old run_dir), or else to `folder` itself."""
+    if path is None or path == "":
+        return ""
+    path = str(path)
+    if not os.path.isabs(path):
+        return Path(path).as_posix()
+    anchor = str(recorded_in) if recorded_in is not None and os.path.isabs(str(recorded_in)) else folder
+    return relative(path, anchor)
