@@ -6,6 +6,7 @@ measured, the command and the date, to a markdown file.
 
     python bench/fidelity.py [--suites libero_spatial ...] [--init-states 5] [--workers 2]
                              [--all-tasks] [--out-dir bench/out] [--doc docs/fidelity.md] [--resume]
+                             [--note TEXT]
 
 Tasks without a reliable expert (bench/experts.py NO_RELIABLE_EXPERT: libero_goal 3, 5, libero_10
 3, 9) are listed as such and not run, unless `--all-tasks` (then they are run, marked, and left
@@ -23,6 +24,7 @@ import os  # noqa: E402
 import shlex  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
+import textwrap  # noqa: E402
 import time  # noqa: E402
 
 import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
@@ -82,7 +84,7 @@ def measured_at(results: list[dict]) -> str:
     return "commits " + " -> ".join(seen) + " (the tree changed during the run)"
 
 
-def document(command: str, results: list[dict], wall_s: float, init_states: int, workers: int) -> str:
+def document(command: str, results: list[dict], wall_s: float, init_states: int, workers: int, note: str = "") -> str:
     from envs.suites import list_tasks
 
     date = datetime.date.today().isoformat()
@@ -91,10 +93,11 @@ def document(command: str, results: list[dict], wall_s: float, init_states: int,
         "# Fidelity of the fast simulation",
         "",
         f"The scripted experts (`envs/experts/`) run closed loop from the same {states}",
-        "of every task in both sim modes of `envs/libero_env.py`: `fast` (the default, `envs/fast_sim.py`: one MuJoCo",
-        "pass per physics substep) and `exact` (robosuite's own step). Each mode runs its own episode (the",
-        "expert reads the simulator every step, so its actions follow each mode's states); success is",
-        "LIBERO's check, ever true within the 600-step horizon (an episode ends at its first success).",
+        "of every task in both sim modes of `envs/libero_env.py`: `fast` (the default,",
+        "`envs/fast_sim.py`: one MuJoCo pass per physics substep) and `exact` (robosuite's own step).",
+        "Each mode runs its own episode (the expert reads the simulator every step, so its actions follow",
+        "each mode's states); success is LIBERO's check, ever true within the 600-step horizon (an",
+        "episode ends at its first success, so mean steps is the step of the first success).",
         '"Verdicts differ" counts the episodes (task, initial state) that one mode solved and the other',
         "did not. Tasks without a reliable expert (docs/libero.md) are not run (listed under their",
         "suite's table; with `--all-tasks` they are run, marked, and left out of the summary's figures).",
@@ -102,17 +105,24 @@ def document(command: str, results: list[dict], wall_s: float, init_states: int,
         "",
         f"`{command}`",
         "",
-        f"Measured {date} at {measured_at(results)}:",
-        f"{sum(r['summary']['episodes'] for r in results)} episodes per mode in {wall_s / 60:.0f} min of wall time,",
-        f"{workers} worker processes on a 2-core machine shared with other jobs.",
+        f"Measured {date} at {measured_at(results)}: {sum(r['summary']['episodes'] for r in results)}",
+        f"episodes per mode in {wall_s / 60:.0f} min of wall time, {workers} worker processes on a 2-core",
+        "machine shared with other jobs.",
         "",
+        *([*textwrap.wrap(note, 100), ""] if note else []),
         "| suite | tasks run | expert success fast | expert success exact | verdicts differ | |",
         "|---|---|---|---|---|---|",
         *[summary_line(r) for r in results],
         "",
     ]
+    several = len({(r.get("commit_start"), r.get("commit_end")) for r in results}) > 1
     for r in results:
         lines += [f"## {r['suite']}", "", r["markdown"], ""]
+        if several:
+            at = r.get("commit_start", "unknown")
+            if r.get("commit_end", at) != at:
+                at += " -> " + r["commit_end"]
+            lines += [f"Run at commit {at}.", ""]
         if r.get("not_run"):
             names = {t.index: t.name for t in list_tasks(r["suite"])}
             lines += [
@@ -122,6 +132,20 @@ def document(command: str, results: list[dict], wall_s: float, init_states: int,
                 "",
             ]
     return "\n".join(lines)
+
+
+def strip_options(argv: list[str]) -> list[str]:
+    """The arguments less --resume and --note (they change how the document is made, not what it
+    measures)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--note":
+            skip = True
+        elif a != "--resume" and not a.startswith("--note="):
+            out.append(a)
+    return out
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -135,9 +159,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     p.add_argument("--out-dir", default="bench/out")
     p.add_argument("--doc", default="docs/fidelity.md", help="markdown output ('' for none)")
     p.add_argument("--resume", action="store_true", help="reuse a suite's JSON made by the same command")
+    p.add_argument("--note", default="", help="a paragraph for the markdown, after the measurement line")
     args = p.parse_args(argv)
+    # --resume gives what the same command without it gives: the table shows that command
     command = "python bench/fidelity.py " + " ".join(
-        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
+        shlex.quote(a) for a in strip_options(argv if argv is not None else sys.argv[1:])
     )
     t0 = time.time()
     results = []
@@ -166,7 +192,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         results.append(result)
     wall_s = sum(r["wall_s"] for r in results)  # each suite's own run (also those reused)
     print(f"{time.time() - t0:.0f} s in this run", file=sys.stderr)
-    text = document(command, results, wall_s, args.init_states, args.workers)
+    text = document(command, results, wall_s, args.init_states, args.workers, args.note)
     print(text)
     if args.doc:
         os.makedirs(os.path.dirname(os.path.abspath(args.doc)), exist_ok=True)

@@ -16,7 +16,7 @@ operations), the same torque clipping, the same gripper command ramp and the sam
 post-processing (`_post_process`: object states such as a stove switched on). The extra forward
 passes of the exact path only recompute what the state already determines; what they do change is
 the constraint solver's warm start (`qacc_warmstart`), so the two paths agree to solver tolerance,
-not bit for bit (`bench/simulator.py --fidelity`, tests/test_fast_sim.py).
+not bit for bit (`bench/fidelity.py`, docs/fidelity.md, tests/test_fast_sim.py).
 
 Invariant: when a control step starts, the position/velocity stage of the current state is
 computed (after `mj_forward` at a reset or `set_state`, and after the `mj_step1` that ends every

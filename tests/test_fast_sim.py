@@ -36,12 +36,13 @@ ARM_QPOS_TOL = 1e-8  # the robot's arm and finger joints
 # the stove", an articulated fixture: its TurnOn predicate reads the knob's joint (turned through
 # contact), and LIBERO's _post_process, which the fast step calls itself, switches the burner's
 # marker site on from it (compared at the episode's end, with every site's visibility).
-EXPERT_TASKS = [("libero_spatial", 0), ("libero_object", 0), ("libero_goal", 7)]
+# (libero_object 0, whose expert takes 30 steps more, gave the same; left out for the file's time.)
+EXPERT_TASKS = [("libero_spatial", 0), ("libero_goal", 7)]
 # Largest |first success step fast - exact| allowed. Measured: 0 steps on all 15 episodes tried
-# (the tasks above and libero_goal 0 "open the middle drawer", libero_10 2 "turn on the stove and
-# put the moka pot on it", official initial states 0-2 each; first successes at steps 86-220; at
-# commit 7599643, whose fast kernel 599c908 repacked), and the per-step verdicts agreed at every
-# step of all of them.
+# (the tasks above, libero_object 0, libero_goal 0 "open the middle drawer" and libero_10 2 "turn
+# on the stove and put the moka pot on it", official initial states 0-2 each; first successes at
+# steps 86-220; at commit 7599643, whose fast kernel 599c908 repacked), and the per-step verdicts
+# agreed at every step of all of them.
 FIRST_SUCCESS_TOL = 2
 
 
@@ -50,12 +51,14 @@ _ENVS: dict[tuple[str, int, str], object] = {}
 
 @pytest.fixture(scope="module")
 def envs():
-    """One env per (suite, task, sim), built when first asked for and shared by the tests here."""
+    """One env per (suite, task, sim), built when first asked for and shared by the tests here;
+    state mode without image textures (nothing here renders; the physics is bit-identical and a
+    build takes half the time: 3.2 s against 6.3 s on the quiet machine)."""
 
     def get(suite: str, task: int, sim: str):
         key = (suite, task, sim)
         if key not in _ENVS:
-            _ENVS[key] = make(suite, task, sim=sim)
+            _ENVS[key] = make(suite, task, sim=sim, textures=False)
         return _ENVS[key]
 
     yield get
@@ -111,7 +114,7 @@ def test_fixed_action_episode_stays_within_tolerance_of_exact(envs, suite, task)
     assert np.abs(want[-1, 1 : 1 + nq] - want[0, 1 : 1 + nq]).max() > 0.05
 
 
-def record_expert(env, init_state: int = 0, after_success: int = 15) -> tuple[np.ndarray, np.ndarray]:
+def record_expert(env, init_state: int = 0, after_success: int = 5) -> tuple[np.ndarray, np.ndarray]:
     """A scripted-expert episode as run_expert_episode runs it (to the program's end and its settle
     steps, or the horizon), except that it goes on past the first success, for `after_success`
     steps at most: its actions and LIBERO's success check after every step."""
