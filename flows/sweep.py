@@ -20,7 +20,6 @@ import itertools
 import json
 import shutil
 import time
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +35,7 @@ from seil_core.config import (
     format_validation_error,
     load_yaml,
     merge,
-    nest,
+    nested,
     read_mapping,
 )
 
@@ -92,7 +91,7 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, list[SweepRun]]:
     base_path = path.parent / sweep.base
     base = load_yaml(base_path)
     try:
-        base_cfg = RunConfig.model_validate(merge(base, _nested(f"{path}: run", sweep.run)))
+        base_cfg = RunConfig.model_validate(merge(base, nested(f"{path}: run", sweep.run)))
     except pydantic.ValidationError as e:
         raise ConfigError(f"{path}: base {base_path} with `run`: {format_validation_error(e)}") from e
     rows = {name: _row_overrides(path, name, row) for name, row in sweep.rows.items()}
@@ -122,28 +121,13 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, list[SweepRun]]:
 
 def _row_overrides(sweep_path: Path, name: str, row: str | dict) -> dict:
     if isinstance(row, dict):
-        return _nested(f"{sweep_path}: row {name!r}", row)
+        return nested(f"{sweep_path}: row {name!r}", row)
     f = sweep_path.parent / row
     if not f.is_file():
         raise ConfigError(f"{sweep_path}: row {name!r}: no such config file {f}")
     raw = read_mapping(f)
     raw.pop("extends", None)
-    return _nested(str(f), raw)
-
-
-def _nested(where: str, fields: dict) -> dict:
-    """Overrides with flat fields moved into their sections, warning where they were written flat."""
-    try:
-        own, moved = nest(fields)
-    except ConfigError as e:
-        raise ConfigError(f"{where}: {e}") from None
-    if moved:
-        warnings.warn(
-            f"{where}: flat config fields are deprecated, use the sections: {', '.join(moved)}",
-            FutureWarning,
-            stacklevel=3,
-        )
-    return own
+    return nested(str(f), raw)
 
 
 def sweep_name(path: str | Path) -> str:

@@ -293,6 +293,22 @@ def merge(*layers: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def nested(where: str, fields: dict[str, Any]) -> dict[str, Any]:
+    """`fields` with flat ones moved into their sections (`nest`), with a FutureWarning naming
+    `where` and the new names; errors name `where`."""
+    try:
+        own, moved = nest(fields)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    if moved:
+        warnings.warn(
+            f"{where}: flat config fields are deprecated, use the sections: {', '.join(moved)}",
+            FutureWarning,
+            stacklevel=3,
+        )
+    return own
+
+
 def load_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     """A config file's fields, nested, with the files it `extends` merged under it. Flat fields are
     moved into their sections with a FutureWarning that names the file and the new names."""
@@ -300,16 +316,7 @@ def load_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         raise ConfigError(f"{path}: 'extends' loops back to itself")
     raw = read_mapping(path, f" (extended by {seen[-1]})" if seen else "")
     parent = raw.pop("extends", None)
-    try:
-        own, moved = nest(raw)
-    except ConfigError as e:
-        raise ConfigError(f"{path}: {e}") from None
-    if moved:
-        warnings.warn(
-            f"{path}: flat config fields are deprecated, use the sections: {', '.join(moved)}",
-            FutureWarning,
-            stacklevel=2,
-        )
+    own = nested(str(path), raw)
     if parent is None:
         return own
     return merge(load_yaml(path.parent / parent, (*seen, path.resolve())), own)
