@@ -152,7 +152,7 @@ def tiny(cfg, out, round):
     Path(out).write_text("{}")
     return {"episodes": 5}
 
-stages.STAGES["tiny"] = stages.Stage("tiny", "json", tiny, ())
+stages.STAGES["tiny"] = stages.Stage("tiny", "json", tiny, (), ())
 
 @flow(name="tiny", flow_run_name=evolve.flow_run_name)   # evolve's own run name
 def tiny_flow(name: str, out: str):
