@@ -479,9 +479,9 @@ def run_real(name: str, opts: dict, ckpt: str, tasks: list[int], episodes: int, 
 
 
 # ----- a checkpoint to load -------------------------------------------------------------------
-def make_checkpoint(workdir: str, tasks: list[int], steps: int) -> str:
+def make_checkpoint(workdir: str, tasks: list[int], steps: int, suite: str = SUITE) -> str:
     """A `cpu`-preset policy trained `steps` steps on a synthetic state pool that carries the
-    tasks' real names and instructions (so resolve_policy accepts it for the suite)."""
+    tasks' real names and instructions (so resolve_policy accepts it for `suite`)."""
     import numpy as np
 
     from envs.libero_env import object_states_size
@@ -489,11 +489,11 @@ def make_checkpoint(workdir: str, tasks: list[int], steps: int) -> str:
     from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
     from seil_core.train import train
 
-    dim = object_states_size(SUITE)
+    dim = object_states_size(suite)
     store = TrajectoryStore.create(os.path.join(workdir, "pool.zarr"))
     episodes = []
     for task in tasks:
-        spec = get_task(SUITE, task)
+        spec = get_task(suite, task)
         rng = np.random.default_rng(task)
         T = 60
         data = {
@@ -509,7 +509,7 @@ def make_checkpoint(workdir: str, tasks: list[int], steps: int) -> str:
             instruction=spec.instruction,
             source="expert",
             success=True,
-            extra={"suite": SUITE},
+            extra={"suite": suite},
         )
         episodes.append(Episode(data=data, meta=meta))
     store.append_many(episodes)

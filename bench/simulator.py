@@ -9,6 +9,18 @@ Ratios are against the raw simulator: env steps/s divided by (mj_step/s / subste
 being the MuJoCo steps per 20 Hz control step (25 at LIBERO's 2 ms timestep). 1.0 would mean the
 env costs nothing beyond physics; the rest is robosuite's controller, LIBERO's predicates, our
 observations and rendering.
+
+Per suite (JSON `sim_modes[suite]`, the README's table): the limit, `state` steps/s in each sim
+mode and their ratios; 1 and 2 worker processes (fast, random actions, episodes incl. resets);
+`worker_rss_mb`, the resident memory of a worker that has run an evaluation-style episode
+(policy loaded, no rendering, the scene built without textures); and `breakdown_ms_per_step`,
+where a fast `state` step with a policy in the loop spends its time: physics (`mj_step1`,
+`mj_step2`), controller (robosuite's `set_goal`, the Jacobian and mass matrix, the OSC kernel),
+observables (the observation dict), predicates (LIBERO's success check and `_post_process`),
+policy (`PolicyRunner.act`), other (the env's bookkeeping, the Python loop), each timed by
+wrapping the call (which costs some time itself: the instrumented and plain totals are both
+given). The policy is a `cpu`-preset checkpoint trained 5 steps on a synthetic pool (its
+competence does not matter: each step costs one forward pass).
 """
 
 from __future__ import annotations
@@ -16,6 +28,7 @@ from __future__ import annotations
 import argparse  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
@@ -93,6 +106,117 @@ def workers_steps_per_s(suite: str, task: int, n_workers: int, episodes: int, le
     return sum(r.value for r in results) / elapsed
 
 
+COMPONENTS = ("physics", "controller", "observables", "predicates", "policy")
+
+
+def step_breakdown(env, runner, task: int, steps: int) -> dict:
+    """ms per fast `state` step (policy in the loop) by component; see the module docstring."""
+    import mujoco
+    from robosuite.controllers.osc import OperationalSpaceController
+
+    import envs.fast_sim as fast_sim
+
+    spent = dict.fromkeys(COMPONENTS, 0.0)
+
+    def timed(fn, part):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[part] += time.perf_counter() - t0
+
+        return wrapper
+
+    patches = [
+        (mujoco, "mj_step1", "physics"),
+        (mujoco, "mj_step2", "physics"),
+        (mujoco, "mj_jacSite", "controller"),
+        (mujoco, "mj_fullM", "controller"),
+        (fast_sim, "_substep", "controller"),
+        (OperationalSpaceController, "set_goal", "controller"),
+        (env, "_obs", "observables"),
+        (env, "success", "predicates"),
+        (env.raw, "_post_process", "predicates"),
+    ]
+    saved = [(owner, name, owner.__dict__.get(name)) for owner, name, _ in patches]
+    for owner, name, part in patches:
+        setattr(owner, name, timed(getattr(owner, name), part))
+    total, done_steps = 0.0, 0
+    try:
+
+        def restart():
+            before = dict(spent)  # what a reset spends is not a step's
+            runner.reset(task)
+            obs = env.reset(1)
+            spent.update(before)
+            return obs
+
+        obs = restart()
+        while done_steps < steps:
+            t0 = time.perf_counter()
+            action = runner.act(obs)
+            t1 = time.perf_counter()
+            obs, done, _ = env.step(action)
+            total += time.perf_counter() - t0
+            spent["policy"] += t1 - t0
+            done_steps += 1
+            if done:
+                obs = restart()
+    finally:
+        for owner, name, original in saved:
+            if original is None:
+                delattr(owner, name)  # an instance attribute we added: the class's method again
+            else:
+                setattr(owner, name, original)
+    out = {part: 1000 * t / steps for part, t in spent.items()}
+    out["other"] = 1000 * total / steps - sum(out.values())
+    out["total"] = 1000 * total / steps
+    return out
+
+
+def policy_steps_per_s(env, runner, task: int, steps: int) -> float:
+    """Uninstrumented fast `state` steps/s with the policy choosing every action."""
+    runner.reset(task)
+    obs = env.reset(1)
+    elapsed = 0.0
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        obs, done, _ = env.step(runner.act(obs))
+        elapsed += time.perf_counter() - t0
+        if done:
+            runner.reset(task)
+            obs = env.reset(1)
+    return steps / elapsed
+
+
+def worker_rss_mb(suite: str, task: int, ckpt: str) -> float:
+    """VmRSS of a pool worker after an evaluation-style episode: policy loaded, no rendering, the
+    scene built without textures (seil_core.evaluate's jobs in `state` mode)."""
+    from memory import read_memory
+
+    from envs.workers import Job, WorkerPool
+    from seil_core.actors import resolve_policy
+    from seil_core.rollout import EpisodeSpec, policy_episode
+
+    res = resolve_policy(ckpt, suite)
+    spec = EpisodeSpec(res.spec, horizon=50, record=False)
+    with WorkerPool(1, policy_episode, timeout_s=600) as pool:
+        [r] = pool.run([Job(suite, task, init_state=0, payload=spec, textures=False)])
+        assert r.ok, r.error
+        return read_memory(r.worker_pid)["VmRSS"]
+
+
+def suite_policy(suite: str, task: int, workdir: str):
+    from memory import make_checkpoint
+
+    from seil_core.actors import load_runner, resolve_policy
+
+    ckpt = make_checkpoint(os.path.join(workdir, suite), [task], steps=5, suite=suite)
+    res = resolve_policy(ckpt, suite)
+    return ckpt, load_runner(res.spec.policy, res.spec.ema, res.spec.mtime_ns)
+
+
 def main(argv=None) -> dict:
     from envs.eaug import EAug
     from envs.libero_env import make
@@ -111,6 +235,7 @@ def main(argv=None) -> dict:
 
     rows = []  # (what, value, unit, is_rate, raw mj_step/s around it)
     per_suite = {}
+    workdir = tempfile.mkdtemp(prefix="seil-bench-simulator-")
     for suite in args.suites:
         envs = {sim: make(suite, args.task, sim=sim) for sim in ("fast", "exact")}
         env = envs["fast"]
@@ -139,8 +264,27 @@ def main(argv=None) -> dict:
         }
         print(f"  {suite}: fast {fast:.0f}, exact {exact:.0f}, limit {limit:.0f} steps/s", flush=True)
         envs["exact"].close()
-        if suite != args.suite:
-            env.close()
+        ckpt, runner = suite_policy(suite, args.task, workdir)
+        row = per_suite[suite]
+        row["breakdown_ms_per_step"] = step_breakdown(env, runner, args.task, args.steps)
+        row["policy_steps_per_s"] = policy_steps_per_s(env, runner, args.task, args.steps)
+        row["policy_share"] = row["breakdown_ms_per_step"]["policy"] / row["breakdown_ms_per_step"]["total"]
+        print(f"  {suite}: breakdown {row['breakdown_ms_per_step']}", flush=True)
+        env.close()
+        for n in (1, 2):
+            row[f"workers_{n}_steps_per_s"] = workers_steps_per_s(
+                suite, args.task, n, args.episodes, args.length, "fast"
+            )
+        row["workers_speedup"] = row["workers_2_steps_per_s"] / row["workers_1_steps_per_s"]
+        row["worker_rss_mb"] = worker_rss_mb(suite, args.task, ckpt)
+        # the issue's names for the same figures
+        row["physics_limit_steps_per_s"] = limit
+        row["state_steps_per_s"] = {"fast": fast, "exact": exact}
+        print(
+            f"  {suite}: workers 1 {row['workers_1_steps_per_s']:.0f}, 2 {row['workers_2_steps_per_s']:.0f} "
+            f"steps/s ({row['workers_speedup']:.2f}x); worker RSS {row['worker_rss_mb']:.0f} MB",
+            flush=True,
+        )
     env = make(args.suite, args.task)
     substeps = per_suite[args.suite]["substeps"]
     n_raw = 200 * substeps
@@ -210,6 +354,22 @@ def main(argv=None) -> dict:
         f"\n(limit = mj_step/s / substeps on the same model, measured around each of 3 alternating runs of "
         f"{args.steps} random-action steps per mode; medians.)\n"
     )
+    print("| suite | 1 worker steps/s | 2 workers steps/s | 2 / 1 | worker RSS MB | policy in loop steps/s |")
+    print("|---|---|---|---|---|---|")
+    for suite, r in per_suite.items():
+        print(
+            f"| {suite} | {r['workers_1_steps_per_s']:.0f} | {r['workers_2_steps_per_s']:.0f} "
+            f"| {r['workers_speedup']:.2f}x | {r['worker_rss_mb']:.0f} | {r['policy_steps_per_s']:.0f} |"
+        )
+    parts = (*COMPONENTS, "other")
+    print("\nms per fast `state` step, policy in the loop (each call wrapped in a timer):\n")
+    print("| suite | " + " | ".join(parts) + " | total (instrumented) | total (plain) |")
+    print("|---|" + "---|" * (len(parts) + 2))
+    for suite, r in per_suite.items():
+        b = r["breakdown_ms_per_step"]
+        cells = " | ".join(f"{b[p]:.2f} ({100 * b[p] / b['total']:.0f}%)" for p in parts)
+        print(f"| {suite} | {cells} | {b['total']:.2f} | {1000 / r['policy_steps_per_s']:.2f} |")
+    print()
     print("| measurement | value | unit | raw mj_step/s around it | ratio to raw sim |")
     print("|---|---|---|---|---|")
     figures = {}

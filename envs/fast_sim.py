@@ -11,8 +11,9 @@ everything that depends on positions and velocities (kinematics, Jacobians, the 
 forces, contacts), the controller reads it and writes `ctrl`, and `mj_step2` computes the
 accelerations and integrates (Euler, LIBERO's integrator). `FastStepper.step` is robosuite's
 control step in that form, with the same controller (OSC_POSE: the goal from robosuite's own
-`set_goal`, torques from its own `opspace_matrices` / `nullspace_torques` in the same order of
-operations), the same torque clipping, the same gripper command ramp and the same LIBERO
+`set_goal`, torques by its `opspace_matrices` (its pseudo-inverses of positive definite matrices
+taken as inverses, see `opspace_matrices` here) and its own `nullspace_torques`, in the same order
+of operations), the same torque clipping, the same gripper command ramp and the same LIBERO
 post-processing (`_post_process`: object states such as a stove switched on). The extra forward
 passes of the exact path only recompute what the state already determines; what they do change is
 the constraint solver's warm start (`qacc_warmstart`), so the two paths agree to solver tolerance,
@@ -33,7 +34,6 @@ from envs.libero_env import import_robosuite
 
 import_robosuite()  # robosuite without its macro-file notice, before its modules below
 from robosuite.utils.control_utils import nullspace_torques as _nullspace_torques  # noqa: E402
-from robosuite.utils.control_utils import opspace_matrices as _opspace_matrices  # noqa: E402
 
 
 class FastStepper:
@@ -139,6 +139,41 @@ def _orientation_error(desired, current):
 
 
 @numba.njit(cache=True)
+def _inverse3(a):
+    # the inverse of a 3x3 matrix by its adjugate
+    inv = np.empty((3, 3))
+    inv[0, 0] = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    inv[0, 1] = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
+    inv[0, 2] = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    inv[1, 0] = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    inv[1, 1] = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
+    inv[1, 2] = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
+    inv[2, 0] = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    inv[2, 1] = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
+    inv[2, 2] = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    det = a[0, 0] * inv[0, 0] + a[0, 1] * inv[1, 0] + a[0, 2] * inv[2, 0]
+    return inv / det
+
+
+@numba.njit(cache=True)
+def opspace_matrices(mass_matrix, j_full, j_pos, j_ori):
+    """robosuite's `opspace_matrices` (the OSC's task-space inertias and nullspace projector) with
+    its three SVD pseudo-inverses of the operational-space matrices J M^-1 J^T taken as inverses
+    (LU for the 6x6, the adjugate for the 3x3 blocks). Those matrices are symmetric positive
+    definite wherever the arm's Jacobian has full rank, and there a pseudo-inverse is the inverse;
+    numpy's cut-off (singular values below 1e-15 of the largest) only acts on an exactly singular
+    one. Agreement with robosuite's: tests/test_fast_sim.py. The SVDs were most of the kernel's
+    time (about a sixth of a fast step)."""
+    mass_inv = np.linalg.inv(mass_matrix)
+    lambda_full = np.linalg.inv(j_full @ mass_inv @ j_full.T)
+    lambda_pos = _inverse3(j_pos @ mass_inv @ j_pos.T)
+    lambda_ori = _inverse3(j_ori @ mass_inv @ j_ori.T)
+    jbar = (mass_inv @ j_full.T) @ lambda_full
+    nullspace_matrix = np.eye(j_full.shape[1]) - jbar @ j_full
+    return lambda_full, lambda_pos, lambda_ori, nullspace_matrix
+
+
+@numba.njit(cache=True)
 def _substep(jacp, jacr, mass_full, qpos, qvel, qfrc_bias, site_xpos, site_xmat, ctrl, goal, params, index):
     """One substep of robosuite's OSC_POSE controller and Panda gripper, writing `ctrl`: what
     `Controller.update`, `OperationalSpaceController.run_controller`, the torque clip of
@@ -173,7 +208,7 @@ def _substep(jacp, jacr, mass_full, qpos, qvel, qfrc_bias, site_xpos, site_xmat,
     ori_error = _orientation_error(goal[3:12].reshape((3, 3)), ee_ori_mat)
     desired_force = (goal[0:3] - ee_pos) * kp[0:3] + (-ee_pos_vel) * kd[0:3]
     desired_torque = ori_error * kp[3:6] + (-ee_ori_vel) * kd[3:6]
-    lambda_full, lambda_pos, lambda_ori, nullspace_matrix = _opspace_matrices(mass, j_full, j_pos, j_ori)
+    lambda_full, lambda_pos, lambda_ori, nullspace_matrix = opspace_matrices(mass, j_full, j_pos, j_ori)
     if uncoupling > 0.5:
         wrench = np.concatenate((lambda_pos @ desired_force, lambda_ori @ desired_torque))
     else:

@@ -19,6 +19,7 @@ base weights, or the EMA copy with `ema=True`).
 from __future__ import annotations
 
 import math
+import warnings
 from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
@@ -326,6 +327,7 @@ class PolicyRunner:
         self.execution = execution
         self._aggregator = TemporalAggregator(config.chunk, config.temporal_k)
         self._task: int | None = None
+        self._traced: dict[tuple, torch.jit.ScriptModule] = {}  # input shapes -> the traced model
 
     @property
     def execution(self) -> str:
@@ -397,8 +399,27 @@ class PolicyRunner:
             for k in self.config.obs_keys
         }
         task = torch.tensor([self._task], device=self.device)
-        chunk = self.model(batch, task)[0, -1].cpu().numpy()
+        chunk = self._forward(batch, task)[0, -1].cpu().numpy()
         return self.normalizer.unnormalize("action", chunk)
+
+    def _forward(self, batch: dict[str, torch.Tensor], task: torch.Tensor) -> torch.Tensor:
+        """The model's forward pass, traced (`torch.jit.trace`) once per input shape and dtype. The
+        trace runs the same operations in the same order, so its outputs are bit-identical to the
+        module's (tests/test_policy.py); it skips the per-module Python dispatch that dominates a
+        small model's step on a CPU (the `cpu` preset's act: about 2x faster, bench/rollout.py)."""
+        if not isinstance(self.model, BakuPolicy):  # any other module: its forward may not be pure
+            return self.model(batch, task)
+        key = tuple((k, tuple(v.shape), v.dtype) for k, v in batch.items())
+        traced = self._traced.get(key)
+        if traced is None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)  # shapes are fixed per trace
+                # torch 2.13 marks jit tracing deprecated (for torch.compile, which needs a C++
+                # compiler at run time, and torch.export); it works on the pinned version
+                warnings.simplefilter("ignore", DeprecationWarning)
+                traced = torch.jit.trace(self.model, (batch, task), strict=False, check_trace=False)
+            self._traced[key] = traced
+        return traced(batch, task)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The (7,) action for this step (float64, un-normalised), by the runner's execution mode,

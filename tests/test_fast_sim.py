@@ -93,6 +93,21 @@ def test_unknown_sim_mode_is_refused_naming_the_valid_ones():
     assert set(SIM_MODES) == {"fast", "exact"}
 
 
+def test_opspace_matrices_match_robosuites_pseudo_inverse_version():
+    from robosuite.utils.control_utils import opspace_matrices as robosuite_opspace
+
+    from envs.fast_sim import opspace_matrices
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.normal(size=(7, 7))
+        mass = a @ a.T + 0.05 * np.eye(7)  # a Panda's arm inertia is positive definite
+        j = rng.normal(size=(6, 7))
+        j_pos, j_ori = j[:3].copy(), j[3:].copy()
+        for ours, theirs in zip(opspace_matrices(mass, j, j_pos, j_ori), robosuite_opspace(mass, j, j_pos, j_ori)):
+            np.testing.assert_allclose(ours, theirs, rtol=1e-8, atol=1e-10 * np.abs(theirs).max())
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("suite,task", FIXED_TASKS, ids=[f"{s}-{t}" for s, t in FIXED_TASKS])
 def test_fixed_action_episode_stays_within_tolerance_of_exact(envs, suite, task):

@@ -196,6 +196,33 @@ def test_execution_modes():
         agg.execution = "all"
 
 
+@pytest.mark.parametrize("obs_mode", ["state", "rgb"])
+def test_runner_traced_forward_is_bit_identical_to_the_module(obs_mode):
+    cfg = PolicyConfig.preset("cpu", **TINY, obs_mode=obs_mode, dropout=0.0)
+    torch.manual_seed(0)
+    model = BakuPolicy(cfg, n_tasks=2, lowdim_dims=DIMS).eval()
+    norm = Normalizer({}, {})
+    images = cfg.image_keys if obs_mode == "rgb" else ()
+    lowdim = [k for k in cfg.obs_keys if k not in images]
+    shapes = {k: (DIMS[k],) for k in lowdim} | {k: None for k in images}
+    runner = PolicyRunner(
+        model, cfg, norm, task_indices=[0, 1], task_names=["a", "b"], instructions=["do a", "do b"],
+        suite="libero_object", obs_shapes=shapes,
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    for task in (0, 1, 0):
+        runner.reset(task)
+        for _ in range(4):
+            obs = {k: rng.normal(size=DIMS[k]).astype(np.float32) for k in lowdim}
+            obs.update({k: rng.integers(0, 256, (cfg.image_size,) * 2 + (3,), dtype=np.uint8) for k in images})
+            got = runner.predict_chunk(obs)
+            batch = {k: torch.from_numpy(np.asarray(v)[None, None]) for k, v in runner._history[-1].items()}
+            with torch.no_grad():
+                want = norm.unnormalize("action", model(batch, torch.tensor([task]))[0, -1].numpy())
+            np.testing.assert_array_equal(got, want)  # bit for bit, every step and task
+    assert len(runner._traced) == 1  # one trace for one input shape
+
+
 def test_gripper_command_snapped_to_open_hold_close():
     a = np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0, 0.02])
     out = snap_gripper(a)
