@@ -156,18 +156,33 @@ def _inverse3(a):
 
 
 @numba.njit(cache=True)
+def _pd_inverse(a):
+    # the inverse where it exists (robosuite's pseudo-inverse is then the same matrix), else the
+    # pseudo-inverse itself: a singular or non-finite matrix (a sim gone unstable) gives what
+    # robosuite's controller gives and raises nothing (the env reports the instability)
+    try:
+        inv = _inverse3(a) if a.shape[0] == 3 else np.linalg.inv(a)
+    except Exception:
+        return np.linalg.pinv(a)
+    if not np.isfinite(inv).all():
+        return np.linalg.pinv(a)
+    return inv
+
+
+@numba.njit(cache=True)
 def opspace_matrices(mass_matrix, j_full, j_pos, j_ori):
     """robosuite's `opspace_matrices` (the OSC's task-space inertias and nullspace projector) with
     its three SVD pseudo-inverses of the operational-space matrices J M^-1 J^T taken as inverses
-    (LU for the 6x6, the adjugate for the 3x3 blocks). Those matrices are symmetric positive
-    definite wherever the arm's Jacobian has full rank, and there a pseudo-inverse is the inverse;
-    numpy's cut-off (singular values below 1e-15 of the largest) only acts on an exactly singular
-    one. Agreement with robosuite's: tests/test_fast_sim.py. The SVDs were most of the kernel's
-    time (about a sixth of a fast step)."""
+    (LU for the 6x6, the adjugate for the 3x3 blocks) wherever they exist. Those matrices are
+    symmetric positive definite wherever the arm's Jacobian has full rank, and there a
+    pseudo-inverse is the inverse; numpy's cut-off (singular values below 1e-15 of the largest)
+    only acts on an exactly singular one, for which the pseudo-inverse is still taken. Agreement
+    with robosuite's: tests/test_fast_sim.py. The SVDs were most of the kernel's time (about a
+    sixth of a fast step)."""
     mass_inv = np.linalg.inv(mass_matrix)
-    lambda_full = np.linalg.inv(j_full @ mass_inv @ j_full.T)
-    lambda_pos = _inverse3(j_pos @ mass_inv @ j_pos.T)
-    lambda_ori = _inverse3(j_ori @ mass_inv @ j_ori.T)
+    lambda_full = _pd_inverse(j_full @ mass_inv @ j_full.T)
+    lambda_pos = _pd_inverse(j_pos @ mass_inv @ j_pos.T)
+    lambda_ori = _pd_inverse(j_ori @ mass_inv @ j_ori.T)
     jbar = (mass_inv @ j_full.T) @ lambda_full
     nullspace_matrix = np.eye(j_full.shape[1]) - jbar @ j_full
     return lambda_full, lambda_pos, lambda_ori, nullspace_matrix

@@ -141,16 +141,21 @@ def _strip_file_textures(xml: str) -> str:
 
 
 @contextlib.contextmanager
-def _compiling_without_textures(active: bool):
+def _compiling(textures: bool):
     # robosuite compiles the scene inside the env's constructor (MjSim.from_xml_string), before
-    # any hook of its can be set; patched for that call only (callers hold quiet_stdout's lock).
-    if not active:
-        yield
-        return
+    # any hook of its can be set; patched for that call only (callers hold quiet_stdout's lock):
+    # the compiled model comes from envs.model_cache when it holds it, and `textures=False`
+    # compiles the scene with its image textures replaced by flat ones.
     from robosuite.utils.binding_utils import MjSim
 
+    from envs.model_cache import compile_model
+
     original = MjSim.__dict__["from_xml_string"]
-    MjSim.from_xml_string = classmethod(lambda cls, xml: original.__func__(cls, _strip_file_textures(xml)))
+
+    def from_xml_string(cls, xml):
+        return cls(compile_model(xml if textures else _strip_file_textures(xml)))
+
+    MjSim.from_xml_string = classmethod(from_xml_string)
     try:
         yield
     finally:
@@ -189,7 +194,7 @@ class LiberoEnv:
         rng_state = np.random.get_state()
         np.random.seed(FIXTURE_SEED)
         try:
-            with quiet_stdout(), _compiling_without_textures(not textures):
+            with quiet_stdout(), _compiling(textures):
                 wrapper = ControlEnv(
                     bddl_file_name=spec.bddl_file,
                     use_camera_obs=False,

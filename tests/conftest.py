@@ -5,6 +5,8 @@ Plain functions, no pytest import: the kill test's child process imports this mo
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 
 import numpy as np
 
@@ -14,8 +16,20 @@ os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "600")
 # start Prefect's temporary server, whose INFO "Stopping temporary server" line comes at exit,
 # after pytest has closed the stream it captured ("--- Logging error ---" after the summary).
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+# Compiled scenes (envs/model_cache.py): one folder for every test of a session and the processes
+# they start (a scene compiles once per session, ~3-6 s), never the user's own cache unless
+# SEIL_MODEL_CACHE names it; removed when the session ends.
+if "SEIL_MODEL_CACHE" not in os.environ:
+    os.environ["SEIL_MODEL_CACHE"] = _SESSION_MODELS = tempfile.mkdtemp(prefix="seil-test-models-")
 
-from seil_core.store import Episode, EpisodeMeta
+
+from seil_core.store import Episode, EpisodeMeta  # noqa: E402  (after the environment above)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    folder = globals().get("_SESSION_MODELS")
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def make_episode(i: int, *, T: int | None = None, img: int = 16, frame: bool = True) -> Episode:

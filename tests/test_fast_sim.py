@@ -106,6 +106,11 @@ def test_opspace_matrices_match_robosuites_pseudo_inverse_version():
         j_pos, j_ori = j[:3].copy(), j[3:].copy()
         for ours, theirs in zip(opspace_matrices(mass, j, j_pos, j_ori), robosuite_opspace(mass, j, j_pos, j_ori)):
             np.testing.assert_allclose(ours, theirs, rtol=1e-8, atol=1e-10 * np.abs(theirs).max())
+    # a singular Jacobian (a row of zeros): the pseudo-inverse, as robosuite's, and nothing raised
+    j[2] = 0.0
+    j_pos, j_ori = j[:3].copy(), j[3:].copy()
+    for ours, theirs in zip(opspace_matrices(mass, j, j_pos, j_ori), robosuite_opspace(mass, j, j_pos, j_ori)):
+        np.testing.assert_allclose(ours, theirs, rtol=1e-8, atol=1e-10 * np.abs(theirs).max())
 
 
 @pytest.mark.slow
