@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
+import shutil  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 
@@ -300,6 +301,29 @@ def main(argv=None) -> dict:
         return value
 
     measure("raw mujoco mj_step", "mj_step/s", lambda: raw_mj_steps_per_s(env, 10 * n_raw), False)
+
+    def build_seconds(textures: bool, cache: str) -> float:
+        # an env built (envs/model_cache.py): compiled from XML (cache off), or loaded from a
+        # fresh cache folder that the first of two builds fills
+        before = os.environ.get("SEIL_MODEL_CACHE")
+        os.environ["SEIL_MODEL_CACHE"] = cache
+        try:
+            if cache != "off":
+                make(args.suite, args.task, textures=textures).close()
+            t0 = time.perf_counter()
+            make(args.suite, args.task, textures=textures).close()
+            return time.perf_counter() - t0
+        finally:
+            if before is None:
+                os.environ.pop("SEIL_MODEL_CACHE")
+            else:
+                os.environ["SEIL_MODEL_CACHE"] = before
+
+    for textures in (False, True):
+        label = "with textures" if textures else "without textures"
+        folder = os.path.join(workdir, f"models-{textures}")
+        measure(f"env build {label}, compiled", "s", lambda: build_seconds(textures, "off"), False)  # noqa: B023
+        measure(f"env build {label}, model cache", "s", lambda: build_seconds(textures, folder), False)  # noqa: B023
     measure("env `state`, sim fast", "steps/s", lambda: env_steps_per_s(env, args.steps))
     measure("reset (official init state + 5 settle steps)", "s", lambda: reset_seconds(env, args.resets), False)
     measure("reset with E_aug 3 cm, new init states", "s", lambda: reset_seconds(env, args.resets, EAug()), False)
@@ -391,6 +415,7 @@ def main(argv=None) -> dict:
     if args.out:
         with open(args.out, "w") as f:
             json.dump(out, f, indent=1)
+    shutil.rmtree(workdir, ignore_errors=True)
     return out
 
 
