@@ -160,12 +160,13 @@ def _pd_inverse(a):
     # the inverse where it exists (robosuite's pseudo-inverse is then the same matrix), else the
     # pseudo-inverse itself: a singular or non-finite matrix (a sim gone unstable) gives what
     # robosuite's controller gives and raises nothing (the env reports the instability)
+    # (every branch C-contiguous: numba types the result as one layout, and '@' on others is slower)
     try:
-        inv = _inverse3(a) if a.shape[0] == 3 else np.linalg.inv(a)
+        inv = _inverse3(a) if a.shape[0] == 3 else np.ascontiguousarray(np.linalg.inv(a))
     except Exception:
-        return np.linalg.pinv(a)
+        return np.ascontiguousarray(np.linalg.pinv(a))
     if not np.isfinite(inv).all():
-        return np.linalg.pinv(a)
+        return np.ascontiguousarray(np.linalg.pinv(a))
     return inv
 
 
@@ -179,11 +180,12 @@ def opspace_matrices(mass_matrix, j_full, j_pos, j_ori):
     only acts on an exactly singular one, for which the pseudo-inverse is still taken. Agreement
     with robosuite's: tests/test_fast_sim.py. The SVDs were most of the kernel's time (about a
     sixth of a fast step)."""
-    mass_inv = np.linalg.inv(mass_matrix)
-    lambda_full = _pd_inverse(j_full @ mass_inv @ j_full.T)
-    lambda_pos = _pd_inverse(j_pos @ mass_inv @ j_pos.T)
-    lambda_ori = _pd_inverse(j_ori @ mass_inv @ j_ori.T)
-    jbar = (mass_inv @ j_full.T) @ lambda_full
+    mass_inv = np.ascontiguousarray(np.linalg.inv(mass_matrix))
+    j_full_t = np.ascontiguousarray(j_full.T)
+    lambda_full = _pd_inverse(j_full @ mass_inv @ j_full_t)
+    lambda_pos = _pd_inverse(j_pos @ mass_inv @ np.ascontiguousarray(j_pos.T))
+    lambda_ori = _pd_inverse(j_ori @ mass_inv @ np.ascontiguousarray(j_ori.T))
+    jbar = (mass_inv @ j_full_t) @ lambda_full
     nullspace_matrix = np.eye(j_full.shape[1]) - jbar @ j_full
     return lambda_full, lambda_pos, lambda_ori, nullspace_matrix
 
@@ -228,7 +230,7 @@ def _substep(jacp, jacr, mass_full, qpos, qvel, qfrc_bias, site_xpos, site_xmat,
         wrench = np.concatenate((lambda_pos @ desired_force, lambda_ori @ desired_torque))
     else:
         wrench = lambda_full @ np.concatenate((desired_force, desired_torque))
-    torques = j_full.T @ wrench
+    torques = np.ascontiguousarray(j_full.T) @ wrench
     for k in range(n):
         torques[k] += qfrc_bias[qvel_index[k]]
     torques += _nullspace_torques(mass, nullspace_matrix, goal[12:19], joint_pos, joint_vel, 10.0)

@@ -27,9 +27,37 @@ from seil_core.store import Episode, EpisodeMeta  # noqa: E402  (after the envir
 
 
 def pytest_sessionfinish(session, exitstatus):
-    folder = globals().get("_SESSION_MODELS")
-    if folder:
-        shutil.rmtree(folder, ignore_errors=True)
+    for folder in (globals().get("_SESSION_MODELS"), _PREFECT_TEMPLATE[0]):
+        if folder:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+_PREFECT_TEMPLATE: list[str | None] = [None]
+
+
+def prefect_home(tmp_path) -> str:
+    """A fresh PREFECT_HOME for one test (`tmp_path/prefect`), holding a copy of a database that is
+    already migrated: Prefect's temporary server migrates an empty SQLite database on its first
+    start, which costs every test 5-25 s (more on a loaded machine). The template is made once per
+    session, by Prefect's own `prefect server database upgrade`."""
+    import subprocess
+    import sys
+
+    if _PREFECT_TEMPLATE[0] is None:
+        template = tempfile.mkdtemp(prefix="seil-test-prefect-")
+        env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_")}
+        env |= {"PREFECT_HOME": template, "PREFECT_SERVER_ANALYTICS_ENABLED": "false", "DO_NOT_TRACK": "1"}
+        subprocess.run(
+            [sys.executable, "-m", "prefect", "server", "database", "upgrade", "-y"],
+            env=env,
+            check=True,
+            capture_output=True,
+            timeout=600,
+        )
+        _PREFECT_TEMPLATE[0] = template
+    home = os.path.join(str(tmp_path), "prefect")
+    shutil.copytree(_PREFECT_TEMPLATE[0], home)
+    return home
 
 
 def make_episode(i: int, *, T: int | None = None, img: int = 16, frame: bool = True) -> Episode:

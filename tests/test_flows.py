@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from conftest import TINY_RUN as TINY
+from conftest import prefect_home
 
 from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 
@@ -52,7 +53,7 @@ def _cached(run_dir: Path) -> dict[str, bool]:
 
 def test_kill_resume_and_stale_artifact(tmp_path):
     (tmp_path / "tiny.yaml").write_text(TINY)
-    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
     run_dir = tmp_path / "art" / "runs" / "tiny"
     r0 = run_dir / "round-000"
 
@@ -119,7 +120,7 @@ def test_control_retrains_the_unchanged_pool_with_the_next_seed(tmp_path):
     (tmp_path / "tiny.yaml").write_text(
         TINY.replace("evolution: {rounds: 1}", "evolution: {rounds: 1, grow_pool: false}")
     )
-    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
     proc = _evolve(tmp_path, env)
     out, _ = proc.communicate(timeout=900)
     assert proc.returncode == 0, out
@@ -148,7 +149,7 @@ def test_sigterm_stops_the_run_and_its_prefect_server(tmp_path):
     """`kill` (SIGTERM) mid-stage: the command exits with 143 and leaves nothing running in its
     process group (Prefect's temporary server included); the next run resumes as after a crash."""
     (tmp_path / "tiny.yaml").write_text(TINY)
-    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
     policy = tmp_path / "art" / "runs" / "tiny" / "round-000" / "policy.stage.json"
     proc = _evolve(tmp_path, env)
     deadline = time.monotonic() + 600
@@ -205,7 +206,7 @@ def test_sigterm_interrupts_the_stages_running_side_by_side(tmp_path):
     leaves no worker behind. Before, the process waited for both stages to finish."""
     (tmp_path / "tiny.yaml").write_text(TINY)
     (tmp_path / "stuck.py").write_text("import time\n\ndef sleeper(env, job):\n    time.sleep(3600)\n")
-    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
     proc = subprocess.Popen(
         [sys.executable, "-c", STUCK_EVALUATIONS, str(tmp_path / "tiny.yaml"), str(tmp_path / "art"), str(tmp_path)],
         env=env,

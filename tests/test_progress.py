@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import prefect_home
 
 from flows.progress import Progress, StageProgress, say
 
@@ -179,7 +180,7 @@ print("RESULT " + json.dumps({
 @pytest.mark.slow
 def test_logs_and_progress_artifact_reach_the_prefect_api(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_LOGGING")}
-    env["PREFECT_HOME"] = str(tmp_path / "prefect")
+    env["PREFECT_HOME"] = prefect_home(tmp_path)
     p = subprocess.run(
         [sys.executable, "-c", _FLOW, str(tmp_path / "art"), str(tmp_path / "tiny.json")],
         cwd=REPO,

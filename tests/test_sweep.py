@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import TINY_RUN
+from conftest import TINY_RUN, prefect_home
 
 from flows.caching import copy_artifact, find_reusable, make_artifact, record_output, write_manifest
 from flows.sweep import load_sweep
@@ -132,7 +132,7 @@ rows:
 def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     _write(tmp_path / "tiny.yaml", TINY_RUN)
     sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
-    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
     cmd = [
         str(Path(sys.executable).with_name("seil")),
         "sweep",
@@ -205,7 +205,7 @@ except KeyboardInterrupt:
 def test_interrupted_sweep_records_the_run_as_stopped(tmp_path):
     _write(tmp_path / "tiny.yaml", TINY_RUN)
     sweep = _write(tmp_path / "mini.yaml", TINY_SWEEP)
-    env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect"), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
     done = subprocess.run(
         [sys.executable, "-c", STOPPING_SWEEP, str(sweep), str(tmp_path / "art")],
         env=env,
