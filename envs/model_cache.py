@@ -1,10 +1,11 @@
-"""Compiled MuJoCo models kept on disk, so an env is built in a fraction of a second.
+"""Compiled MuJoCo models kept on disk, so an env is built in a third to two fifths of the time.
 
 Building a LIBERO env is ~90% MuJoCo compiling the scene's XML (`mj_loadXML`: meshes, their
-convex hulls, textures): 2.6 s of 2.8 for libero_object task 0 without textures on the quiet
-machine, and every worker of every stage pays it again for every task it runs. The compiled
-model saved as MuJoCo's binary format (MJB) loads in ~0.2 s and simulates bit for bit as the
-compiled one (tests/test_model_cache.py).
+convex hulls, textures): 2.6 s of 2.8 for libero_object task 0 without textures in a cProfile,
+and every worker of every stage pays it again for every task it runs. The compiled model saved
+in MuJoCo's binary format (MJB) loads in ~0.2-0.4 s and simulates bit for bit as the compiled one
+(tests/test_model_cache.py); a whole build then took 1.11 s instead of 2.77 (5.41 -> 1.78 s with
+textures; bench/simulator.py, libero_spatial task 0, docs/benchmarks.md).
 
 The key of a cached model is a hash of everything the compile reads: the XML text itself, the
 MuJoCo version and the path, size and modification time of every file the XML names (meshes,
