@@ -19,6 +19,7 @@ os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 # Compiled scenes (envs/model_cache.py): one folder for every test of a session and the processes
 # they start (a scene compiles once per session, ~3-6 s), never the user's own cache unless
 # SEIL_MODEL_CACHE names it; removed when the session ends.
+_SESSION_MODELS: str | None = None
 if "SEIL_MODEL_CACHE" not in os.environ:
     os.environ["SEIL_MODEL_CACHE"] = _SESSION_MODELS = tempfile.mkdtemp(prefix="seil-test-models-")
 
@@ -27,7 +28,7 @@ from seil_core.store import Episode, EpisodeMeta  # noqa: E402  (after the envir
 
 
 def pytest_sessionfinish(session, exitstatus):
-    for folder in (globals().get("_SESSION_MODELS"), _PREFECT_TEMPLATE[0]):
+    for folder in (_SESSION_MODELS, _PREFECT_TEMPLATE[0]):
         if folder:
             shutil.rmtree(folder, ignore_errors=True)
 
