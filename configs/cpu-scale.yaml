@@ -9,5 +9,5 @@ rollout:
 selection:
   k: 4                    # kept per task (paper: 15)
 eval:
-  episodes: 2             # per task and view: official states 0, 1 (LIBERO: 50)
+  episodes: 10            # per task and view: official states 0-9 (LIBERO: 50); demos and rollouts start elsewhere
   eaug_magnitude: 0.03    # the robustness view: the same states plus offsets up to 3 cm

@@ -246,21 +246,45 @@ class LiberoEnv:
         self._eaug_cache: dict = {}  # E_aug's per-task and per-initial-state references
 
     # ----- episode control -------------------------------------------------------------------
-    def reset(self, init_state: int | None = None, *, eaug: EAug | None = None, seed: int | None = None) -> dict:
+    def reset(
+        self,
+        init_state: int | None = None,
+        *,
+        placement: int | None = None,
+        eaug: EAug | None = None,
+        seed: int | None = None,
+    ) -> dict:
         """Start an episode from official initial state `init_state` (an index; None: index 0, or
-        an index drawn from `seed` when one is given), optionally perturbed by E_aug (offsets from
-        `seed`, or from the env's RNG when no seed is given; the seed used is recorded), then
-        LIBERO's settle steps. Details in `last_reset_info`."""
+        an index drawn from `seed` when one is given), or with `placement` (a seed) from a fresh
+        placement LIBERO's sampler draws from the task's BDDL regions, never near an official
+        state (envs/placements.py); optionally perturbed by E_aug (offsets from `seed`, or from
+        the env's RNG when no seed is given; the seed used is recorded), then LIBERO's settle
+        steps. Details in `last_reset_info`: `init_source` ('official' / 'sampled'),
+        `init_state_index` (None for a placement), `placement_seed`, `start_digest` (the start
+        state's sha1, before E_aug)."""
         n = len(self._init_states)
         if seed is not None and not isinstance(seed, (int, np.integer)):
             raise ValueError(f"seed must be an int or None, got {seed!r}")
-        if init_state is None:
+        placement_info: dict = {}
+        if placement is not None:
+            from envs.placements import sample_placement
+
+            if init_state is not None:
+                raise ValueError(f"give init_state or placement, not both (got {init_state!r} and {placement!r})")
+            key = ("placement", int(placement))
+            if key not in self._eaug_cache:
+                self._eaug_cache[key] = sample_placement(self, int(placement))
+            start, placement_info = self._eaug_cache[key]
+            index = None
+        elif init_state is None:
             index = 0 if seed is None else int(np.random.default_rng(seed).integers(n))
         elif isinstance(init_state, (int, np.integer)) and 0 <= init_state < n:
             index = int(init_state)
         else:
             raise ValueError(f"init_state must be an index 0..{n - 1} (or None), got {init_state!r}")
-        self._restart(self._init_states[index])
+        if index is not None:
+            start = self._init_states[index]
+        self._restart(start)
         offsets: dict[str, list[float]] = {}
         tries = 0
         if eaug is not None:
@@ -271,20 +295,27 @@ class LiberoEnv:
             offsets, tries = perturb(
                 self,
                 eaug,
-                self._init_states[index],
+                start,
                 seed=int(seed),
-                context=f"{self.spec.suite}/{self.spec.name} init_state {index}",
+                context=f"{self.spec.suite}/{self.spec.name} "
+                + (f"init_state {index}" if index is not None else f"placement {placement}"),
             )
         zero = np.zeros(self.action_dim)
         for _ in range(SETTLE_STEPS):
             self.advance(zero)
         mujoco.mj_forward(self._model, self._data)  # see step()
         self._begin_episode()
+        from envs.placements import state_digest
+
         self.last_reset_info = {
+            "init_source": "official" if index is not None else "sampled",
             "init_state_index": index,
+            "placement_seed": None if placement is None else int(placement),
+            "start_digest": state_digest(start),
             "eaug_offsets": offsets,
             "eaug_tries": tries,
             "seed": None if seed is None else int(seed),
+            **({"placement": placement_info} if placement_info else {}),
         }
         return self._obs()
 

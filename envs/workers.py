@@ -46,7 +46,8 @@ class Job:
 
     suite: str | None
     task: int | str | None = None
-    init_state: int | None = None
+    init_state: int | None = None  # official initial state index (None with a placement)
+    placement: int | None = None  # or: a fresh placement's seed (envs/placements.py)
     eaug: EAug | None = None
     seed: int | None = None
     obs: str = "state"

@@ -357,9 +357,14 @@ def _evolve(
                 break
             pool = result["pool"]
 
+    from seil_core import manifest
+
+    starts = manifest.write(run_dir)
+    say(manifest.describe(starts))
     summary = {
         "name": name,
         "run_dir": str(run_dir),
+        "initial_states": starts,
         "config": config.dump(),
         "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
         "run_stages": stages,

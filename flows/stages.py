@@ -69,6 +69,7 @@ def demos_body(cfg: RunConfig, out: str) -> dict:
             obs=cfg.obs,
             seed=cfg.seed,
             workers=cfg.workers,
+            starts=cfg.demos.starts,
             overwrite=True,
             on_episode=_progress("expert episodes"),
             sim=cfg.sim,
@@ -107,6 +108,9 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
         round=round,
         workers=_side_by_side_workers(cfg) if cfg.rollout.maug else cfg.workers,
         seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
+        # the same start scenes for base and EMA; E_aug's offsets differ (their seeds do)
+        starts=cfg.rollout.starts,
+        placement_seed=cfg.seed * 1000 + round * 10,
         out=out,
         horizon=cfg.horizon,
         overwrite=True,

@@ -63,6 +63,12 @@ class DemosSection(Section):
         description="An existing expert demo store (your own few-shot data); null: scripted experts make "
         "`shots` per task.",
     )
+    starts: Literal["sampled", "official"] = pydantic.Field(
+        "sampled",
+        description="Where scripted demos start: 'sampled', fresh placements of the task's BDDL regions chosen "
+        "by the run's seed (never an evaluation state); 'official', official initial states 0, 1, ... (the old "
+        "protocol: the evaluation then includes the demos' own scenes).",
+    )
 
 
 class PolicySection(Section):
@@ -108,6 +114,11 @@ class RolloutSection(Section):
     )
     maug: bool = pydantic.Field(
         True, description="M_aug: the EMA model rolls out beside the base model.", **_schedule()
+    )
+    starts: Literal["sampled", "official"] = pydantic.Field(
+        "sampled",
+        description="Where rollouts start before E_aug: 'sampled', fresh placements (the same scenes for the base "
+        "and EMA model; never an evaluation state); 'official', the official initial states (the old protocol).",
     )
 
 

@@ -7,8 +7,12 @@ any step. The success rate of a task is successes / episodes and the suite's is 
 tasks. With `eaug` the same episodes start from the official states plus small E_aug offsets
 (seeded by (seed, task, j), identical for every model: a robustness view, not LIBERO's protocol).
 
-Every episode row, in every view, records where it started: `init_state_index` (j modulo the
-task's official states), `seed` (the E_aug seed; None in the official view) and `eaug_offsets`
+Evaluation always starts from the official states; demos and rollouts start from fresh placements
+(envs/placements.py), so no evaluation episode starts where a demo or a rollout did (the run
+manifest, `seil_core/manifest.py`, lists every start). Every episode row, in every view, records where
+it started: `init_source` ('official'), `start_digest` (the official state's sha1, before E_aug),
+`init_state_index` (j modulo the task's official states), `seed` (the E_aug seed; None in the
+official view) and `eaug_offsets`
 ({object: [dx, dy]} of every movable object; {} in the official view). The offsets are a function
 of (task, init_state_index, seed, E_aug settings) alone, not of the model or of the worker process
 that ran the episode (envs/eaug.py), so two models evaluated with the same `seed` and `eaug` get
@@ -121,6 +125,8 @@ def evaluate(
                 "task_index": task_index,
                 "episode": j,
                 "init_state_index": result.job.init_state,
+                "init_source": "official",
+                "start_digest": info.get("start_digest"),
                 "seed": result.job.seed,
                 "eaug_offsets": info.get("eaug_offsets") or {},
                 "success": outcome.success,

@@ -3,10 +3,14 @@
 `record_rollouts` runs K episodes per task on the env layer's worker pool and writes each one,
 success or not, to a trajectory store: the observations the policy saw, its actions, the first
 frame (the selector's input) and the metadata of `seil_core.store.EpisodeMeta` (source base/ema,
-round, initial state, E_aug offsets and seed, success, failure reason). Episode j of a task starts
-from official initial state j mod 50, perturbed by E_aug when it is given; E_aug seeds derive from
-(seed, round, source, task, j), so a run is deterministic given its seed and base and EMA explore
-different perturbations. `record_rollouts_many` runs several models (base and EMA) through one
+round, where it started, E_aug offsets and seed, success, failure reason). Episode j of a task
+starts (`starts='sampled'`, the default) from a fresh placement of the task's BDDL regions
+(envs/placements.py) with the seed `placement_seed(placement_seed, 'rollouts', task, j, round)`,
+never an official initial state (those are evaluation's), the same scene for the base and the EMA
+model; or (`starts='official'`, the old protocol) from official initial state j mod 50. E_aug
+perturbs the start when it is given; its seeds derive from (seed, round, source, task, j), so a
+run is deterministic given its seeds and base and EMA explore different perturbations of the
+same scenes. `record_rollouts_many` runs several models (base and EMA) through one
 pool, each into its own store: the workers interleave their episodes and keep every env built.
 
 Stores are built beside their outputs and moved into place when complete; episodes are written in
@@ -58,7 +62,7 @@ def policy_episode(env, job: Job) -> dict:
     spec: EpisodeSpec = job.payload
     t_start, cpu_start = time.perf_counter(), time.process_time()
     actor = actor_for(spec.actor, env)
-    obs = env.reset(init_state=job.init_state, eaug=job.eaug, seed=job.seed)
+    obs = env.reset(init_state=job.init_state, placement=job.placement, eaug=job.eaug, seed=job.seed)
     reset_info = dict(env.last_reset_info)
     first_frame = env.first_frame(spec.first_frame_size) if spec.first_frame_size else None
     actor.reset(env.spec.name)
@@ -158,7 +162,7 @@ class EpisodeOutcome:
     task_index: int
     task_name: str
     episode: int  # j: the episode's number within its task
-    init_state_index: int
+    init_state_index: int | None  # None: a sampled placement
     success: bool
     failure_reason: str  # '' on success; 'horizon', 'unstable: ...', 'policy error: ...', 'lost: ...'
     steps: int
@@ -294,6 +298,8 @@ def record_rollouts(
     progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
     pool: WorkerPool | None = None,
     sim: str = "fast",
+    starts: str = "sampled",
+    placement_seed: int | None = None,
 ):
     """Roll out one model: `episodes` per task, every episode recorded into the store at `out`.
 
@@ -303,7 +309,9 @@ def record_rollouts(
     mode (None: the policy's); `horizon`: policy steps per episode (None: the suite's); `sim`: the
     physics stepping, 'fast' or 'exact' (envs/fast_sim.py), recorded in the store; `progress`:
     called as progress(done, total, outcome) after each episode; `pool`: a WorkerPool running
-    `policy_episode` to use instead of starting `workers` processes. Returns the store, read-only."""
+    `policy_episode` to use instead of starting `workers` processes; `starts`: 'sampled' or
+    'official' (module docstring); `placement_seed`: the seed of the sampled starts (None: `seed`;
+    give base and EMA the same one so they start from the same scenes). Returns the store, read-only."""
     return record_rollouts_many(
         [RolloutRequest(policy_ckpt, out, ema)],
         suite,
@@ -320,6 +328,8 @@ def record_rollouts(
         progress=progress,
         sim=sim,
         pool=pool,
+        starts=starts,
+        placement_seed=placement_seed,
     )[0]
 
 
@@ -340,13 +350,22 @@ def record_rollouts_many(
     progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
     pool: WorkerPool | None = None,
     sim: str = "fast",
+    starts: str = "sampled",
+    placement_seed: int | None = None,
 ) -> list:
     """Several models (typically base and EMA) rolled out at the same time through one pool, each
     into its own store; arguments as in `record_rollouts`, shared by every request. Every store is
     checked before any episode runs; none is moved into place unless all complete."""
+    from seil_core.demos import STARTS, start_record
+    from seil_core.demos import placement_seed as placement_of
     from seil_core.store import Episode, EpisodeMeta, TrajectoryStore, atomic_output
 
     check_run_args(suite, episodes=episodes, seed=seed, horizon=horizon, sim=sim)
+    if starts not in STARTS:
+        raise ValueError(f"starts must be one of {', '.join(STARTS)}, got {starts!r}")
+    if placement_seed is None:
+        placement_seed = seed
+    sampled = starts == "sampled"
     if not isinstance(round, int) or round < 0:
         raise ValueError(f"round must be an int >= 0, got {round!r}")
     if not (isinstance(first_frame_size, int) and 8 <= first_frame_size <= 1024):
@@ -380,7 +399,8 @@ def record_rollouts_many(
                     Job(
                         suite=suite,
                         task=task.index,
-                        init_state=j % task.n_init_states,
+                        init_state=None if sampled else j % task.n_init_states,
+                        placement=placement_of(placement_seed, "rollouts", task.index, j, round) if sampled else None,
                         eaug=eaug,
                         seed=episode_seed(seed, _ROLLOUT, round, _SOURCE_CODE[source], task.index, j) if eaug else None,
                         obs=res.obs_mode,
@@ -420,6 +440,7 @@ def record_rollouts_many(
                     "task_name": task.name,
                     "episode": j,
                     "init_state_index": result.job.init_state,
+                    "placement_seed": result.job.placement,
                     "seed": result.job.seed,
                     "reason": outcome.failure_reason.removeprefix("lost: "),
                     "error": result.error if not result.ok else "",
@@ -432,7 +453,7 @@ def record_rollouts_many(
                     instruction=task.instruction,
                     source=res.spec.source,
                     round=round,
-                    init_state_index=info["init_state_index"],
+                    init_state_index=-1 if info["init_state_index"] is None else info["init_state_index"],
                     eaug_offsets=info["eaug_offsets"] or {},
                     seed=result.job.seed,
                     success=outcome.success,
@@ -443,6 +464,7 @@ def record_rollouts_many(
                         "policy": res.spec.label,
                         "episode": j,
                         "eaug_tries": info.get("eaug_tries", 0),
+                        **start_record(info),
                     },
                 )
                 pending[r][(task_index, j)] = Episode(data=v["data"], meta=meta, first_frame=v["first_frame"])
@@ -469,6 +491,8 @@ def record_rollouts_many(
                     "tasks": [s.index for s in res.tasks],
                     "eaug": asdict(eaug) if eaug else None,
                     "seed": seed,
+                    "starts": starts,
+                    "placement_seed": placement_seed if sampled else None,
                     "obs_mode": res.obs_mode,
                     "sim": sim,
                     "horizon": horizon or res.tasks[0].horizon,

@@ -9,6 +9,7 @@ import pytest
 
 from envs.eaug import EAug, EAugError
 from envs.libero_env import make, object_states_size
+from envs.placements import state_digest
 from envs.suites import HORIZON, SUITES, get_task, init_states, list_tasks
 
 PROPRIO = {"joint_states": (7,), "gripper_states": (2,), "ee_states": (6,)}
@@ -131,7 +132,15 @@ def test_reset_to_init_state_is_reproducible(env):
         env.step(np.r_[rng.uniform(-1, 1, 6), 1.0])
     env.reset(3)
     np.testing.assert_array_equal(env.get_state(), first)
-    assert env.last_reset_info == {"init_state_index": 3, "eaug_offsets": {}, "eaug_tries": 0, "seed": None}
+    assert env.last_reset_info == {
+        "init_source": "official",
+        "init_state_index": 3,
+        "placement_seed": None,
+        "start_digest": state_digest(init_states("libero_object", 0)[3]),
+        "eaug_offsets": {},
+        "eaug_tries": 0,
+        "seed": None,
+    }
     env.reset(5)
     assert not np.allclose(env.get_state(), first)
     official = init_states("libero_object", 3)[3]

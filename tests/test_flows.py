@@ -51,6 +51,23 @@ def _cached(run_dir: Path) -> dict[str, bool]:
     return out
 
 
+def _assert_starts_disjoint(run_dir: Path) -> None:
+    """The run's manifest lists every start: demos and rollouts from fresh placements, evaluation
+    from official states, and none of the first two is one of the last (by the start's digest)."""
+    manifest = json.loads((run_dir / "init_states.json").read_text())
+    demos = [e for rows in manifest["demos"].values() for e in rows]
+    rollouts = [e for rows in manifest["rollouts"].values() for e in rows]
+    evals = [e for rows in manifest["evaluation"].values() for e in rows]
+    assert demos and rollouts and evals, manifest.keys()
+    assert {e["init_source"] for e in demos + rollouts} == {"sampled"}
+    assert {e["init_source"] for e in evals} == {"official"}
+    train = {e["start_digest"] for e in demos + rollouts}
+    assert None not in train and train.isdisjoint(e["start_digest"] for e in evals)
+    assert manifest["check"]["disjoint"] is True and manifest["check"]["overlaps"] == []
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["initial_states"]["disjoint"] is True
+
+
 def test_kill_resume_and_stale_artifact(tmp_path):
     (tmp_path / "tiny.yaml").write_text(TINY)
     env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
@@ -77,6 +94,7 @@ def test_kill_resume_and_stale_artifact(tmp_path):
         assert cached[stage], (stage, cached)
     for stage in ("r0:select", "r0:merge-pool", "r1:train-policy", "r1:evaluate-base"):
         assert not cached[stage], (stage, cached)
+    _assert_starts_disjoint(run_dir)
 
     # 3. Overwrite round 0's selected demos with a foreign store (as another run writing to the
     #    same path would): the cache must not serve it. select re-runs and restores its artifact;

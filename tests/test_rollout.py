@@ -67,7 +67,10 @@ def test_expert_rollouts_recorded_as_successes_and_replay(expert_store):
     store = expert_store
     assert isinstance(store, TrajectoryStore) and store.verify() and len(store) == 2
     metas = store.metas()
-    assert [m.init_state_index for m in metas] == [0, 1]
+    # rollouts start from fresh placements, never from an official (evaluation) state
+    assert [m.init_state_index for m in metas] == [-1, -1]
+    assert all(m.extra["init_source"] == "sampled" and m.extra["placement_seed"] is not None for m in metas)
+    assert metas[0].extra["start_digest"] != metas[1].extra["start_digest"]
     assert all(m.success and m.failure_reason == "" and m.source == "expert" and m.seed is None for m in metas)
     assert set(store.keys) == STATE_KEYS and store.first_frame_shape == (64, 64, 3)
     attrs = zarr.open_group(store.path, mode="r").attrs["rollout"]
@@ -79,7 +82,8 @@ def test_expert_rollouts_recorded_as_successes_and_replay(expert_store):
     ep = store.episode(0)
     env = make(SUITE, 0)
     try:
-        obs = env.reset(init_state=0)
+        obs = env.reset(placement=ep.meta.extra["placement_seed"])
+        assert env.last_reset_info["start_digest"] == ep.meta.extra["start_digest"]
         np.testing.assert_allclose(obs["joint_states"], ep.data["joint_states"][0])
         for t, a in enumerate(ep.data["action"], 1):  # noqa: B007 (t: the steps taken, checked below)
             _, done, info = env.step(a.astype(np.float64))
@@ -151,7 +155,9 @@ def test_eaug_offsets_recorded_bounded_and_deterministic(pool, tmp_path):
     np.testing.assert_array_equal(a.first_frames(), b.first_frames())
     assert [m.seed for m in ma] != [m.seed for m in mc]
     assert ma[0].eaug_offsets != mc[0].eaug_offsets
-    assert ma[0].seed != ma[1].seed and [m.init_state_index for m in ma] == [0, 1]
+    assert ma[0].seed != ma[1].seed
+    assert [m.extra["placement_seed"] for m in ma] == [m.extra["placement_seed"] for m in mb]
+    assert ma[0].extra["placement_seed"] != ma[1].extra["placement_seed"]
     offsets = np.array([v for m in ma for v in m.eaug_offsets.values()])
     assert offsets.shape[1] == 2 and np.abs(offsets).max() <= 0.02 and np.abs(offsets).max() > 0
 
@@ -176,10 +182,11 @@ def test_base_and_ema_roll_out_at_once_into_their_stores(pool, tmp_path):
     assert [m.source for m in base.metas()] == ["base"] * 2
     assert [m.source for m in ema.metas()] == ["ema"] * 2
     for s in stores:  # written in job order, whichever worker finished first
-        assert [(m.task_index, m.init_state_index) for m in s.metas()] == [(0, 0), (0, 1)]
+        assert [(m.task_index, m.extra["episode"]) for m in s.metas()] == [(0, 0), (0, 1)]
         assert s.verify()
-    # base and EMA explore different perturbations of the same initial states
+    # base and EMA explore different perturbations of the same start scenes
     assert {m.seed for m in base.metas()}.isdisjoint(m.seed for m in ema.metas())
+    assert [m.extra["start_digest"] for m in base.metas()] == [m.extra["start_digest"] for m in ema.metas()]
 
 
 @pytest.mark.slow

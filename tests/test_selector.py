@@ -204,7 +204,7 @@ def test_selector_learns_task_identity_from_scripted_demos(scripted_demos, tmp_p
     by_task = [scripted_demos.select(task=t) for t in LEARN["tasks"]]
     train = write_subset(scripted_demos, [i for ix in by_task for i in ix[:2]], tmp_path / "train.zarr")
     val = write_subset(scripted_demos, [ix[2] for ix in by_task], tmp_path / "val.zarr")
-    assert len({m.init_state_index for m in val.metas()} & {m.init_state_index for m in train.metas()}) == 0
+    assert {m.extra["start_digest"] for m in val.metas()}.isdisjoint(m.extra["start_digest"] for m in train.metas())
     assert all(m.eaug_offsets for m in scripted_demos.metas())
     config = SelectorConfig(image_size=64, epochs=20)
     d = describe(train_selector(train.path, tmp_path / "sel", config, val_path=val.path))

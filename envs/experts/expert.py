@@ -74,11 +74,16 @@ def expert_for(env) -> Expert:
     return Expert(name, lambda s: program_from_goal(s, goal))
 
 
-def run_expert_episode(env, init_state, eaug=None, seed=None, record=True, max_steps=None, stop_on_success=False):
-    """One expert episode from an initial state (index or flattened state), optionally E_aug-
-    perturbed. Returns (observations, actions, success, info): observations[t] is what the expert
-    saw before actions[t]; success is LIBERO's check, ever true within the horizon."""
+def run_expert_episode(
+    env, init_state, eaug=None, seed=None, record=True, max_steps=None, stop_on_success=False, placement=None
+):
+    """One expert episode from an official initial state (an index) or, with `placement` (a
+    seed), a fresh placement (envs/placements.py), optionally E_aug-perturbed. Returns
+    (observations, actions, success, info): observations[t] is what the expert saw before
+    actions[t]; success is LIBERO's check, ever true within the horizon."""
     kwargs = {}
+    if placement is not None:
+        kwargs["placement"] = placement
     if eaug is not None:
         kwargs["eaug"] = eaug
     if seed is not None:

@@ -1,0 +1,74 @@
+"""Fresh initial states (envs/placements.py): LIBERO's sampler over the BDDL regions, seeded,
+around the task's fixed fixtures, never an official initial state; and the run manifest's check
+that no demo or rollout starts where an evaluation episode does (seil_core/manifest.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs.libero_env import make
+from envs.placements import nearest_official, object_xy, refusal_distance, sample_placement, state_digest
+from envs.suites import init_states
+from seil_core import manifest
+
+
+@pytest.fixture(scope="module")
+def goal_env():
+    # libero_goal has fixtures (a stove, a cabinet, a rack) the sampler must leave where they are
+    env = make("libero_goal", 1, textures=False)
+    yield env
+    env.close()
+
+
+@pytest.mark.slow
+def test_placements_are_seeded_new_and_leave_the_fixtures(goal_env):
+    env = goal_env
+    fixtures = env._model.body_pos.copy(), env._model.body_quat.copy()
+    a, info = sample_placement(env, 11)
+    b, _ = sample_placement(env, 11)
+    c, _ = sample_placement(env, 12)
+    np.testing.assert_array_equal(a, b)  # a function of the seed
+    assert not np.array_equal(a, c)
+    np.testing.assert_array_equal(env._model.body_pos, fixtures[0])
+    np.testing.assert_array_equal(env._model.body_quat, fixtures[1])
+    official = init_states("libero_goal", 1)
+    assert state_digest(a) not in {state_digest(s) for s in official}
+    index, dist = nearest_official(env, a)
+    assert dist >= refusal_distance(env) > 0 and info["nearest_official"] == index
+    # the objects stay in their BDDL regions: within the span the official states cover, plus a margin
+    xy, ref = object_xy(env, np.stack([a, c])), object_xy(env, official)
+    assert (xy >= ref.min(0) - 0.02).all() and (xy <= ref.max(0) + 0.02).all()
+
+
+@pytest.mark.slow
+def test_reset_from_a_placement_is_reproducible_and_recorded(goal_env):
+    env = goal_env
+    env.reset(placement=5)
+    first, info = env.get_state(), dict(env.last_reset_info)
+    assert info["init_source"] == "sampled" and info["init_state_index"] is None and info["placement_seed"] == 5
+    assert info["start_digest"] == state_digest(sample_placement(env, 5)[0])
+    env.step(np.r_[0.5, 0, 0, 0, 0, 0, -1.0])
+    env.reset(placement=5)
+    np.testing.assert_array_equal(env.get_state(), first)
+    env.reset(init_state=0)
+    assert env.last_reset_info["init_source"] == "official"
+    with pytest.raises(ValueError, match="not both"):
+        env.reset(init_state=0, placement=5)
+    with pytest.raises(ValueError, match="placement seed must be an int >= 0"):
+        env.reset(placement=-1)
+
+
+def _rows(*digests, source="sampled"):
+    return [{"episode": i, "task_index": 0, "init_source": source, "start_digest": d} for i, d in enumerate(digests)]
+
+
+def test_manifest_check_finds_overlaps_and_unknown_starts():
+    evaluation = {"round-000/eval-base.json:official": _rows("e1", "e2", source="official")}
+    ok = manifest.check({"demos.zarr": _rows("d1")}, {"round-000/rollouts-base.zarr": _rows("r1", "r2")}, evaluation)
+    assert ok["disjoint"] is True and ok["training_starts_by_source"] == {"sampled": 3}
+    bad = manifest.check({"demos.zarr": _rows("d1", "e2", source="official")}, {}, evaluation)
+    assert bad["disjoint"] is False and bad["overlaps"] == [{"artifact": "demos.zarr", "episode": 1, "task_index": 0}]
+    assert "1 of 2 demo/rollout starts are evaluation starts" in manifest.describe(bad)
+    unknown = manifest.check({"demos.zarr": _rows(None, source="unknown")}, {}, evaluation)
+    assert unknown["disjoint"] is None and "unknown" in manifest.describe(unknown)
