@@ -739,7 +739,14 @@ def report_cmd(
     ),
 ) -> None:
     """Tables of finished runs: Table I (baseline vs SEIL per suite and shot), the ablation rows round
-    by round, per-round success rates, time per stage; the same as CSV, and SR-per-round plots.
+    by round, the paper's orderings checked, per-round success rates, time per stage; the same as CSV,
+    and SR-per-round plots.
+
+    Every success rate comes with its 95% Wilson interval and episode count (pooled over seeds, each
+    seed's rate beside it). Each ordering is checked on per-episode outcomes paired by (initial state,
+    E_aug offsets), per seed: the mean difference with its 95% interval (a bootstrap over seeds, then
+    episodes), each seed's pair and the minimum detectable difference. Verdict: agrees only when the
+    interval lies above 0, disagrees when below 0, inconclusive otherwise.
 
     Reads only the JSON files, so it works on runs copied from elsewhere; a sweep's unfinished or
     failed runs are listed as missing. Prints the markdown."""

@@ -4,36 +4,44 @@ from the committed per-episode evaluation records (results/runs/*/round-*/eval-<
     .venv/bin/python results/intervals.py [--runs 'cpu-table1-*-seil-seed*'] [--dir results/runs]
         [--model base] [--view official]
 
-Runs whose names differ only in the seed are pooled. Each arm's rate comes with a 95% Wilson
-interval over its episodes. Round 0 (the baseline) against the last round (SEIL) is paired per
-(seed, task, episode): the same initial state in both rounds. The difference comes with a 95%
-interval: normal approximation on the per-pair differences (-1, 0, +1). "inconclusive" is printed
-when that interval contains 0.
+A thin command line over seil_core/stats.py (the statistics `seil report` prints). Runs whose
+names differ only in the seed are pooled. Each arm's rate comes with a 95% Wilson interval over its
+episodes (lost episodes left out). Round 0 (the baseline) against the last round (SEIL) is paired
+per seed by episode (the same initial state and E_aug offsets in both rounds); the difference is
+the mean over seeds of each seed's difference, with its 95% interval by a hierarchical bootstrap
+(seeds, then episodes within them). Verdict on "the last round is higher": agrees when the interval
+lies above 0, disagrees when below 0, inconclusive otherwise. MDE: the smallest difference a
+two-sided 5% test detects with 80% power from that many pairs at the worst-case discordance 0.5.
+A seed whose rounds are not the same episodes is left out, with a line on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import re
+import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from seil_core.stats import minimum_detectable_difference, pair_outcomes, paired_difference, verdict, wilson  # noqa: E402
+
 RUNS = Path(__file__).resolve().parent / "runs"
-Z = 1.959964
 
 
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """95% Wilson score interval of k successes in n episodes."""
-    p = k / n
-    centre = (p + Z * Z / (2 * n)) / (1 + Z * Z / n)
-    half = Z * math.sqrt(p * (1 - p) / n + Z * Z / (4 * n * n)) / (1 + Z * Z / n)
-    return centre - half, centre + half
-
-
-def outcomes(run: Path, rnd: int, model: str, view: str) -> dict[tuple[int, int], bool]:
+def episodes(run: Path, rnd: int, model: str, view: str) -> list[dict]:
     rec = json.loads((run / f"round-{rnd:03d}" / f"eval-{model}.json").read_text())
-    return {(e["task_index"], e["episode"]): bool(e["success"]) for e in rec[view]["episodes"]}
+    return rec[view]["episodes"]
+
+
+def rate(records: list[list[dict]]) -> str:
+    kept = [e for rs in records for e in rs if not e.get("lost")]
+    k, n = sum(bool(e["success"]) for e in kept), len(kept)
+    if not n:
+        return "- (0 ep.)"
+    lo, hi = wilson(k, n)
+    return f"{100 * k / n:.1f} [{100 * lo:.1f}, {100 * hi:.1f}] ({n} ep.)"
 
 
 def main() -> None:
@@ -47,31 +55,32 @@ def main() -> None:
     for run in sorted(args.dir.glob(args.runs)):
         groups.setdefault(re.sub(r"-seed\d+$", "", run.name), []).append(run)
     print(f"{args.model} model, {args.view} view; rates in %, 95% intervals")
-    print("| runs | seeds | round 0 | last round | paired difference (pairs) | verdict |")
-    print("|---|---|---|---|---|---|")
+    print("| runs | seeds | round 0 | last round | paired difference (pairs) | MDE | verdict |")
+    print("|---|---|---|---|---|---|---|")
     for name, runs in groups.items():
-        before, after = [], []
+        before, after, pairs = [], [], {}
         for run in runs:
+            match = re.search(r"-seed(\d+)$", run.name)
+            seed = int(match.group(1)) if match else run.name
             last = max(int(p.name[6:]) for p in run.glob("round-*"))
-            r0, rl = outcomes(run, 0, args.model, args.view), outcomes(run, last, args.model, args.view)
-            for key in sorted(r0.keys() & rl.keys()):
-                before.append(r0[key])
-                after.append(rl[key])
-        n = len(before)
-        d = [int(a) - int(b) for b, a in zip(before, after)]  # last round minus round 0
-        mean = sum(d) / n
-        sd = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1)) if n > 1 else 0.0
-        lo, hi = mean - Z * sd / math.sqrt(n), mean + Z * sd / math.sqrt(n)
-
-        def rate(xs: list[bool]) -> str:
-            w = wilson(sum(xs), len(xs))
-            return f"{100 * sum(xs) / len(xs):.1f} [{100 * w[0]:.1f}, {100 * w[1]:.1f}] ({len(xs)} ep.)"
-
-        verdict = "inconclusive" if lo <= 0 <= hi else ("higher" if lo > 0 else "lower")
-        print(
-            f"| {name} | {len(runs)} | {rate(before)} | {rate(after)} | "
-            f"{100 * mean:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] ({n}) | {verdict} |"
-        )
+            r0, rl = episodes(run, 0, args.model, args.view), episodes(run, last, args.model, args.view)
+            before.append(r0)
+            after.append(rl)
+            try:
+                a, b = pair_outcomes(rl, r0)  # last round minus round 0
+            except ValueError as e:
+                print(f"{run.name}: not paired: {e}", file=sys.stderr)
+                continue
+            if len(a):
+                pairs[seed] = (a, b)
+        if pairs:
+            d = paired_difference(pairs)
+            diff = f"{100 * d.mean:+.1f} [{100 * d.lo:+.1f}, {100 * d.hi:+.1f}] ({d.n_pairs})"
+            mde = f"{100 * minimum_detectable_difference(d.n_pairs, d.n_seeds):.1f}"
+            said = verdict(d.lo, d.hi)
+        else:
+            diff, mde, said = "- (0)", "-", "not paired"
+        print(f"| {name} | {len(runs)} | {rate(before)} | {rate(after)} | {diff} | {mde} | {said} |")
 
 
 if __name__ == "__main__":

@@ -28,32 +28,16 @@ step() {  # step SWEEP SEED [SUITE]
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
 
-# libero_object's Table I first, then the schemes and the components (cheap: see below), then
-# libero_spatial (a spatial run takes ~2x an object run), then libero_goal, then the controls for
-# libero_spatial's and libero_goal's SEIL > baseline (configs/sweeps/cpu-control*.yaml: their
-# `seil` runs are cpu-table1's and cpu-goal's, copied), then libero_10 (the long tasks, horizon
-# 520: configs/sweeps/cpu-long.yaml): one seed of everything before more seeds. All of it was
-# re-made after the cpu preset's cosine lr decay (the records made before it, at a constant lr and
-# before the gripper snap, are in results/archive/). The schemes share round 0's recorded rollouts
-# with Table I's libero_object 1-shot seed 0, so each row costs one selection, one training and one
-# evaluation; the component rows share round 0 and, where their rollout settings match, the
-# rollouts. A step whose runs are all committed in results/, finished by the current stage code,
-# is skipped (artifacts/ is a cache; a fresh clone has none).
-step cpu-table1 0 libero_object
-step cpu-table1 1 libero_object
-step cpu-table1 2 libero_object
-step cpu-schemes 0
-step cpu-components 0
-step cpu-table1 0 libero_spatial
-step cpu-table1 1 libero_spatial
-step cpu-table1 2 libero_spatial
-step cpu-goal 0
-step cpu-goal 1
-step cpu-goal 2
-step cpu-control 0
-step cpu-control 1
-step cpu-control 2
-step cpu-control-goal 0
-step cpu-control-goal 1
-step cpu-control-goal 2
-step cpu-long 0
+# Issue 18's protocol: demos and rollouts from fresh placements, evaluation on official states 0-9
+# (10 episodes per task and view). First Table I's baseline cells (round 0) beside the old protocol's
+# (demos from evaluation states), libero_object then libero_spatial, one seed of each at a time. The
+# records made under the old protocol are in results/archive/old-protocol/ (their README says why);
+# the SEIL rows, the controls and the ablations are re-made under this protocol with the harvesting
+# loop (issue 19). A step whose runs are all committed in results/, finished by the current stage
+# code, is skipped (artifacts/ is a cache; a fresh clone has none).
+step cpu-baseline 0 libero_object
+step cpu-baseline 1 libero_object
+step cpu-baseline 2 libero_object
+step cpu-baseline 0 libero_spatial
+step cpu-baseline 1 libero_spatial
+step cpu-baseline 2 libero_spatial

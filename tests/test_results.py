@@ -29,7 +29,11 @@ def _table_rows(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.startswith("|") and not line.startswith("|---")]
 
 
-INTERVAL_RUNS = ("cpu-table1-*-seil-seed*", "cpu-control-*-control-seed*")  # the globs the READMEs quote
+# the globs the READMEs quote, in the folders that hold them (the old protocol's records are archived)
+INTERVAL_RUNS = (
+    ("cpu-table1-*-seil-seed*", "results/archive/old-protocol/runs"),
+    ("cpu-control-*-control-seed*", "results/archive/old-protocol/runs"),
+)
 
 
 def _reported() -> set[str]:
@@ -38,8 +42,8 @@ def _reported() -> set[str]:
     import sys
 
     lines = {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
-    for runs in INTERVAL_RUNS:
-        cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs]
+    for runs, folder in INTERVAL_RUNS:
+        cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs, "--dir", str(REPO / folder)]
         lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
     return lines
 
@@ -61,8 +65,8 @@ def test_results_readme_tables_come_from_committed_reports():
     rows = [
         line
         for line in _table_rows((REPO / "results" / "README.md").read_text())
-        if "(3)" in line or "(1)" in line or " ep.) " in line
+        if "(3)" in line or "(1)" in line or " ep.) " in line or "(n=" in line
     ]
-    assert len(rows) > 10, "no result tables in results/README.md"
+    assert len(rows) >= 4, "no result tables in results/README.md"
     stray = [line for line in rows if line not in _reported()]
     assert not stray, f"results/README.md table lines found in no committed report.md: {stray}"

@@ -9,13 +9,20 @@ per stage, the same numbers as CSV, and SR per round plots like the paper's Figu
 nothing but the JSON files and orders everything by name, suite, shots, row and seed, so
 re-running it on committed results reproduces the same markdown and CSVs.
 
+Every success rate carries its 95% Wilson interval and its episode count (pooled over a cell's
+seeds, each seed's rate beside it), from the per-episode evaluation records (`episodes`); every
+ordering is checked on episodes paired by (initial state, E_aug offsets), per seed, with a
+hierarchical bootstrap interval of the difference and a three-way verdict: agrees / inconclusive /
+disagrees (seil_core/stats.py holds the statistics).
+
 Modules: `summary` (one run's summary.json: views, rounds, stages), `publish` (a run's own record),
-`runs` (reading runs and sweeps back), `tables` (the cells), `orderings` (the paper's orderings
-checked), `render` (report.md and the CSVs), `plots` (Figure 3's SR per round). Every name is
-re-exported here.
+`runs` (reading runs and sweeps back), `episodes` (a run's per-episode evaluation records),
+`tables` (the cells), `orderings` (the paper's orderings checked), `render` (report.md and the
+CSVs), `plots` (Figure 3's SR per round). Every name is re-exported here.
 """
 
-from .orderings import ORDERINGS, _by_seed, orderings
+from .episodes import Episodes, episodes
+from .orderings import NOT_CHECKED, ORDERINGS, check, orderings
 from .plots import plot, plot_name, plot_sr, write_plots
 from .publish import markdown, publish
 from .render import (
@@ -49,6 +56,7 @@ from .summary import (
     success_table,
 )
 from .tables import (
+    CSV_COLUMNS,
     Stat,
     _pct,
     _unique,

@@ -9,12 +9,14 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from seil_core.artifacts import relative
+from seil_core.stats import VERDICTS, wilson
 
-from .orderings import orderings
+from .episodes import episodes
+from .orderings import NOT_CHECKED, orderings
 from .plots import plot_name, write_plots
 from .runs import Run, Sweep, load, shown_path
 from .summary import LAST, METHODS, MODEL_TITLES, MODELS, VIEW_TITLES, VIEWS, stage_rows
-from .tables import Stat, _pct, _unique, by_round, groups, settings, stage_stats, stat, table1, table1_row
+from .tables import CSV_COLUMNS, Stat, _pct, _unique, by_round, groups, settings, stage_stats, stat, table1, table1_row
 
 
 def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -65,42 +67,94 @@ def ablation_markdown(sweep: Sweep) -> list[str]:
     return ["## Ablation: success rate (%) per round, rows in the sweep's order", "", *lines] if lines else []
 
 
+ORDERINGS_TEXT = (
+    "Base model, last round (SEIL > baseline: against round 0 of the same runs), over the seeds both "
+    "sides finished; the official initial states, and the perturbed view where both sides measured it. "
+    "Each claim is checked on per-episode outcomes paired by episode: the same (initial state, E_aug "
+    "offsets) on both sides, lost episodes left out. Difference: the mean over seeds of each seed's "
+    "claimed-better minus claimed-worse success rate over its paired episodes, in points, with its 95% "
+    "interval by a hierarchical bootstrap (10000 resamples of the seeds, then of each drawn seed's pairs); "
+    "with one seed, McNemar's exact p beside it. Per seed: the two sides' rates over the paired episodes "
+    "and their difference. Verdict: agrees when the interval lies above 0, disagrees when it lies below 0, "
+    "inconclusive when it contains or touches 0. MDE: the smallest difference (points) a two-sided 5% test "
+    "detects with 80% power from this many pairs, (1.96 + 0.84) * sqrt(p_d / pairs), at the discordance "
+    "p_d = 0.5 (the most two independent sides of equal rate discord) / at the observed share p_d of pairs "
+    "whose outcomes differ (-: none differ); episode noise only: the spread between seeds adds to it."
+)
+
+
+def _pts(x: float) -> str:
+    return f"{100 * x:+.1f}"
+
+
+def _per_seed_text(o: dict) -> str:
+    d = o["diff"]
+    return "; ".join(
+        f"{seed}: {100 * p.a_rate:.1f} / {100 * p.b_rate:.1f} ({_pts(p.diff)})" for seed, p in d.per_seed.items()
+    )
+
+
+def _sides(o: dict) -> tuple[float, float]:
+    """The claimed-better and -worse sides' rates over the paired episodes, mean over seeds."""
+    per = list(o["diff"].per_seed.values())
+    return statistics.fmean(p.a_rate for p in per), statistics.fmean(p.b_rate for p in per)
+
+
+def _difference_text(o: dict) -> str:
+    d = o["diff"]
+    text = f"{_pts(d.mean)} [{_pts(d.lo)}, {_pts(d.hi)}]"
+    return text + (f", McNemar p {d.mcnemar_p:.3g}" if d.mcnemar_p is not None else "")
+
+
 def orderings_markdown(sweep: Sweep) -> list[str]:
     found = orderings(sweep)
     if not found:
         return []
-    counts = {v: sum(o["verdict"] == v for o in found) for v in ("agrees", "tie", "disagrees")}
+    counts = {v: sum(o["verdict"] == v for o in found) for v in (*VERDICTS, NOT_CHECKED)}
     lines = [
         "## Against the paper's orderings",
         "",
-        "Official initial states, base model, last round (SEIL > baseline: against round 0), over "
-        "the seeds both sides finished. Seeds: where the claimed-better side was higher / equal / "
-        f"lower. {len(found)} checked: {counts['agrees']} agree, {counts['tie']} tie, "
-        f"{counts['disagrees']} disagree.",
+        ORDERINGS_TEXT,
+        "",
+        f"{len(found)} checked: {counts['agrees']} agree, {counts['inconclusive']} inconclusive, "
+        f"{counts['disagrees']} disagree" + (f", {counts[NOT_CHECKED]} not checked." if counts[NOT_CHECKED] else "."),
         "",
     ]
+    rows = []
+    for o in found:
+        d = o["diff"]
+        if d is None:
+            cells = ["-"] * 5
+        else:
+            better, worse = _sides(o)
+            cells = [
+                f"{100 * better:.1f} / {100 * worse:.1f}",
+                _per_seed_text(o),
+                f"{d.n_pairs} ({d.n_seeds})",
+                _difference_text(o),
+                f"{100 * o['mde_ref']:.1f} / "
+                + (
+                    "- (p_d 0)"
+                    if o["mde_observed"] is None
+                    else f"{100 * o['mde_observed']:.1f} (p_d {d.discordance:.2f})"
+                ),
+            ]
+        rows.append([o["claim"], o["suite"], str(o["shots"]), o["view"], *cells, o["verdict"], _cell_text(o["note"])])
     return lines + _md_table(
         [
             "claim",
             "suite",
             "shots",
-            "claimed better (%)",
-            "claimed worse (%)",
-            "seeds higher / equal / lower",
+            "view",
+            "claimed better / worse (%)",
+            "per seed: better / worse (difference)",
+            "pairs (seeds)",
+            "difference, points [95% interval]",
+            "MDE, points: p_d 0.5 / observed",
             "verdict",
+            "note",
         ],
-        [
-            [
-                o["claim"],
-                o["suite"],
-                str(o["shots"]),
-                o["better"].cell(),
-                o["worse"].cell(),
-                f"{o['higher']} / {o['equal']} / {o['lower']}",
-                o["verdict"],
-            ]
-            for o in found
-        ],
+        rows,
     )
 
 
@@ -208,9 +262,14 @@ def report_markdown(sweep: Sweep) -> str:
         f"# SEIL report: {sweep.name}",
         "",
         f"{len(sweep.runs)} runs listed, {len(sweep.finished)} finished, {len(sweep.missing)} missing. "
-        "Cells: mean ± std (n seeds) in percent; std is the sample standard deviation (n - 1 in the "
-        "denominator), left out for n = 1; `-`: no finished run. The CSV files hold the same numbers "
-        "in percent to 2 decimals.",
+        "Cells: the success rate of the seeds' episodes pooled, in percent, its 95% Wilson interval "
+        "[lo, hi] and the episode count n (lost episodes, a worker crash, left out and counted); over "
+        "several seeds each seed's own rate after `seeds`, in seed order. The Wilson interval counts "
+        "the episodes' binomial noise only: the spread between seeds shows in the seeds' rates, in "
+        "the CSVs' seeds_lo / seeds_hi (a bootstrap over seeds, then episodes) and in the orderings' "
+        "intervals. A cell whose runs hold no per-episode records: mean ± std over seeds (sample "
+        "standard deviation) as the summaries record them, saying so. `-`: no finished run. The CSV "
+        "files hold the same numbers in percent to 2 decimals.",
         "",
     ]
     lines += table1_markdown(sweep, cells) + ablation_markdown(sweep) + orderings_markdown(sweep)
@@ -228,27 +287,50 @@ def _write_csv(path: Path, header: list[str], rows: Iterable[list]) -> None:
 
 def write_csvs(sweep: Sweep, out: Path) -> None:
     """table1.csv and ablation.csv (every (suite, shots, row), not only multi-row settings) hold the
-    cells; orderings.csv the paper's orderings checked; rounds.csv every run's success rates;
-    stages.csv every stage of every run."""
+    cells (CSV_COLUMNS: `Stat.csv`); orderings.csv the paper's orderings checked; rounds.csv every
+    run's success rates with their episode counts and Wilson intervals; stages.csv every stage of
+    every run."""
     _write_csv(
         out / "table1.csv",
-        ["suite", "method", "shots", "view", "model", "mean", "std", "n", "values"],
+        ["suite", "method", "shots", "view", "model", *CSV_COLUMNS],
         [[*key, *s.csv()] for key, s in table1(sweep).items()],
     )
     _write_csv(
         out / "ablation.csv",
-        ["suite", "shots", "row", "round", "view", "model", "mean", "std", "n"],
-        [
-            [*setting, *key, *s.csv()[:3]]
-            for setting, runs in groups(sweep).items()
-            for key, s in by_round(runs).items()
-        ],
+        ["suite", "shots", "row", "round", "view", "model", *CSV_COLUMNS],
+        [[*setting, *key, *s.csv()] for setting, runs in groups(sweep).items() for key, s in by_round(runs).items()],
     )
     _write_csv(
         out / "rounds.csv",
-        ["run", "suite", "shots", "row", "seed", "round", "view", "model", "sr"],
         [
-            [r.name, r.suite, r.shots, r.row, r.seed, rec["round"], view, model, _pct(rec[VIEWS[view]][model])]
+            "run",
+            "suite",
+            "shots",
+            "row",
+            "seed",
+            "round",
+            "view",
+            "model",
+            "sr",
+            "successes",
+            "episodes",
+            "lost",
+            "lo",
+            "hi",
+        ],
+        [
+            [
+                r.name,
+                r.suite,
+                r.shots,
+                r.row,
+                r.seed,
+                rec["round"],
+                view,
+                model,
+                _pct(rec[VIEWS[view]][model]),
+                *_counts_csv(episodes(r, view, model, rec["round"]).counts),
+            ]
             for r in sweep.finished
             for rec in r.summary["rounds"]
             for view in VIEWS
@@ -258,22 +340,27 @@ def write_csvs(sweep: Sweep, out: Path) -> None:
     )
     _write_csv(
         out / "orderings.csv",
-        ["claim", "suite", "shots", "seeds", "better_mean", "worse_mean", "higher", "equal", "lower", "verdict"],
         [
-            [
-                o["claim"],
-                o["suite"],
-                o["shots"],
-                " ".join(map(str, o["seeds"])),
-                _pct(o["better"].mean),
-                _pct(o["worse"].mean),
-                o["higher"],
-                o["equal"],
-                o["lower"],
-                o["verdict"],
-            ]
-            for o in orderings(sweep)
+            "claim",
+            "suite",
+            "shots",
+            "view",
+            "seeds",
+            "pairs",
+            "better",
+            "worse",
+            "per_seed",
+            "difference",
+            "lo",
+            "hi",
+            "mcnemar_p",
+            "discordance",
+            "mde_ref",
+            "mde_observed",
+            "verdict",
+            "note",
         ],
+        [_ordering_csv(o) for o in orderings(sweep)],
     )
     _write_csv(
         out / "stages.csv",
@@ -284,6 +371,43 @@ def write_csvs(sweep: Sweep, out: Path) -> None:
             for s in stage_rows(r.summary)
         ],
     )
+
+
+def _counts_csv(counts: tuple[int, int, int] | None) -> list[str]:
+    """successes, episodes, lost and the Wilson interval (percent) of one evaluation; empty where it
+    holds no per-episode records."""
+    if counts is None:
+        return [""] * 5
+    k, n, lost = counts
+    lo, hi = wilson(k, n) if n else (None, None)
+    return [str(k), str(n), str(lost), _pct(lo), _pct(hi)]
+
+
+def _ordering_csv(o: dict) -> list:
+    d = o["diff"]
+    head = [o["claim"], o["suite"], o["shots"], o["view"], " ".join(map(str, o["seeds"]))]
+    if d is None:
+        return [*head, *[""] * 11, o["verdict"], o["note"]]
+    better, worse = _sides(o)
+    per_seed = " ".join(
+        f"{seed}:{_pct(p.a_rate)}/{_pct(p.b_rate)}/{100 * p.diff:+.2f}" for seed, p in d.per_seed.items()
+    )
+    return [
+        *head,
+        d.n_pairs,
+        _pct(better),
+        _pct(worse),
+        per_seed,
+        _pct(d.mean),
+        _pct(d.lo),
+        _pct(d.hi),
+        "" if d.mcnemar_p is None else f"{d.mcnemar_p:.4g}",
+        f"{d.discordance:.4f}",
+        _pct(o["mde_ref"]),
+        _pct(o["mde_observed"]),
+        o["verdict"],
+        o["note"],
+    ]
 
 
 def report(folder: Path, out: Path | None = None) -> str:

@@ -1,5 +1,6 @@
-"""The report's numbers: a cell over seeds (`Stat`), the runs of each setting, Table I's cells, the
-cells per round and the time per stage."""
+"""The report's numbers: a cell over seeds (`Stat`: the summaries' rates and the per-episode counts
+behind its interval), the runs of each setting, Table I's cells, the cells per round and the time
+per stage."""
 
 from __future__ import annotations
 
@@ -7,15 +8,23 @@ import statistics
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from seil_core.stats import RateSummary, rate_summary_from_counts, wilson
+
+from .episodes import episodes
 from .runs import Run, Sweep
 from .summary import LAST, METHODS, MODELS, VIEWS, run_sr, stage_rows
 
 
 @dataclass(frozen=True)
 class Stat:
-    """One table cell: success rates (fractions) over seeds, in seed order."""
+    """One table cell: success rates (fractions) over seeds, in seed order, as the summaries record
+    them (`values`), and where every seed's per-episode records were found, each seed's (successes,
+    episodes) over the episodes not lost (`counts`; None: some seed has no records) and how many
+    were lost (a worker crash: no outcome of the policy, left out of the counts)."""
 
     values: tuple[float, ...] = ()
+    counts: tuple[tuple[int, int], ...] | None = None
+    lost: int = 0
 
     @property
     def n(self) -> int:
@@ -30,15 +39,77 @@ class Stat:
         """Sample standard deviation (n - 1 in the denominator): the spread a further seed would show."""
         return statistics.stdev(self.values) if self.n > 1 else None
 
+    @property
+    def pooled(self) -> tuple[int, int] | None:
+        """(successes, episodes) over every seed's episodes; None without per-episode records."""
+        if self.counts is None:
+            return None
+        return sum(k for k, _ in self.counts), sum(n for _, n in self.counts)
+
+    def summary(self) -> RateSummary | None:
+        """The cell's `seil_core.stats.RateSummary` (pooled Wilson interval; over several seeds the
+        mean over seeds with its bootstrap-over-seeds-then-episodes interval); None without
+        per-episode records or with a seed of no episode."""
+        if self.counts is None or not self.counts or any(n == 0 for _, n in self.counts):
+            return None
+        return rate_summary_from_counts(dict(enumerate(self.counts)))
+
     def cell(self) -> str:
+        """`54.2 [41.0, 66.8] (n=120; seeds 50.0 / 55.0 / 57.5)`: the rate of the pooled episodes,
+        its 95% Wilson interval, the episode count, and over several seeds each seed's rate; without
+        per-episode records the summaries' mean ± std over seeds, saying so."""
         if not self.values:
             return "-"
-        spread = "" if self.std is None else f" ± {100 * self.std:.1f}"
-        return f"{100 * self.mean:.1f}{spread} ({self.n})"
+        pooled = self.pooled
+        if pooled is None:
+            spread = "" if self.std is None else f" ± {100 * self.std:.1f}"
+            return f"{100 * self.mean:.1f}{spread} ({self.n} seed{'s' if self.n > 1 else ''}; no per-episode records)"
+        k, n = pooled
+        if n == 0:
+            return f"- (n=0, {self.lost} lost)"
+        lo, hi = wilson(k, n)
+        notes = [f"n={n}"] + ([f"{self.lost} lost"] if self.lost else [])
+        text = f"{100 * k / n:.1f} [{100 * lo:.1f}, {100 * hi:.1f}] ({', '.join(notes)}"
+        if len(self.counts) > 1:
+            text += "; seeds " + " / ".join(f"{100 * k_s / n_s:.1f}" if n_s else "-" for k_s, n_s in self.counts)
+        return text + ")"
 
     def csv(self) -> list[str]:
-        """mean, std, n, values: percentages to 2 decimals, values space-separated in seed order."""
-        return [_pct(self.mean), _pct(self.std), str(self.n), " ".join(_pct(v) for v in self.values)]
+        """CSV_COLUMNS: the summaries' mean, std, n (seeds) and values (space-separated in seed
+        order), then over the per-episode records: successes, episodes, lost, the pooled rate and its
+        Wilson interval, and over two or more seeds the seed-then-episode bootstrap interval of the
+        mean over seeds; percentages to 2 decimals, empty where not known."""
+        head = [_pct(self.mean), _pct(self.std), str(self.n), " ".join(_pct(v) for v in self.values)]
+        s = self.summary()
+        if s is None:
+            pooled = self.pooled
+            return head + ([str(pooled[0]), str(pooled[1]), str(self.lost)] if pooled else ["", "", ""]) + [""] * 5
+        return head + [
+            str(s.k),
+            str(s.n),
+            str(self.lost),
+            _pct(s.rate),
+            _pct(s.lo),
+            _pct(s.hi),
+            _pct(s.seed_lo),
+            _pct(s.seed_hi),
+        ]
+
+
+CSV_COLUMNS = [
+    "mean",
+    "std",
+    "n",
+    "values",
+    "successes",
+    "episodes",
+    "lost",
+    "rate",
+    "lo",
+    "hi",
+    "seeds_lo",
+    "seeds_hi",
+]
 
 
 def _pct(x: float | None) -> str:
@@ -46,9 +117,20 @@ def _pct(x: float | None) -> str:
 
 
 def stat(runs: Iterable[Run], view: str, model: str, round_: int | str) -> Stat:
-    return Stat(
-        tuple(v for r in runs if r.summary is not None and (v := run_sr(r.summary, view, model, round_)) is not None)
-    )
+    """The cell of `runs` (seeds of one setting) in `view`, `model`, round `round_`: every run that
+    measured it, with its per-episode counts where all of them have records."""
+    values, counts, lost = [], [], 0
+    for r in runs:
+        if r.summary is None or (v := run_sr(r.summary, view, model, round_)) is None:
+            continue
+        values.append(v)
+        c = episodes(r, view, model, round_).counts
+        if c is None:
+            counts = None
+        elif counts is not None:
+            counts.append(c[:2])
+            lost += c[2]
+    return Stat(tuple(values), None if counts is None or not values else tuple(counts), lost)
 
 
 def views_measured(runs: Iterable[Run]) -> list[str]:
