@@ -407,7 +407,12 @@ def rollout(
     perturb: float | None = deprecated_alias("--perturb", min=0.0, max=0.2),
     workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
     round_: int = typer.Option(0, "--round", min=0, help="Evolution round recorded on every episode."),
-    seed: int = typer.Option(0, min=0, help="Seed of the E_aug offsets."),
+    seed: int = typer.Option(0, min=0, help="Seed of the start placements and the E_aug offsets."),
+    starts: str = typer.Option(
+        "sampled",
+        help="Where episodes start: 'sampled', fresh placements of the task's BDDL regions (never an official "
+        "initial state, which evaluation uses), or 'official', official initial states 0, 1, ...",
+    ),
     horizon: int | None = typer.Option(None, min=1, help="Policy steps per episode (default: the suite's, 600)."),
     out: str = typer.Option(..., help="Trajectory store to write (every episode, success or not)."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
@@ -429,6 +434,7 @@ def rollout(
                 round=round_,
                 workers=workers,
                 seed=seed,
+                starts=starts,
                 out=out,
                 horizon=horizon,
                 overwrite=overwrite,
@@ -528,15 +534,22 @@ def demos(
     eaug_magnitude: float = typer.Option(
         0.0,
         "--eaug-magnitude",
-        help="E_aug magnitude in metres for the demos' initial states (0: official states only).",
+        help="E_aug magnitude in metres on top of the demos' start states (0: none).",
     ),
     eaug: float | None = deprecated_alias("--eaug"),
-    seed: int = typer.Option(0, help="Seed for E_aug offsets."),
+    seed: int = typer.Option(0, help="Seed of the start placements (it chooses the demo set) and the E_aug offsets."),
+    starts: str = typer.Option(
+        "sampled",
+        help="Where demos start: 'sampled', fresh placements of the task's BDDL regions chosen by --seed (never "
+        "an official initial state, which evaluation uses), or 'official', official initial states 0, 1, ... "
+        "(then an evaluation on the official states includes the demos' own scenes).",
+    ),
     workers: int = typer.Option(2, min=1, help="Simulator worker processes."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
     sim: str = sim_option(),
 ) -> None:
-    """Scripted-expert demos: N successes per task from distinct official initial states."""
+    """Scripted-expert demos: N successes per task, each from its own start state (fresh placements by
+    default; see --starts)."""
     from rich.console import Console
 
     from seil_core.demos import generate_demos
@@ -554,6 +567,7 @@ def demos(
             eaug=_eaug(eaug_magnitude),
             seed=seed,
             workers=workers,
+            starts=starts,
             overwrite=overwrite,
             progress=lambda msg: console.print(f"[dim]{msg}[/dim]"),
             sim=sim,
@@ -637,6 +651,9 @@ def sweep_cmd(
     suites: list[str] | None = typer.Option(
         None, "--suite", help="Run only this suite (repeatable); default: all of the sweep's."
     ),
+    shots: list[int] | None = typer.Option(
+        None, "--shots", help="Run only this number of demos per task (repeatable); default: all of the sweep's."
+    ),
     dry_run: bool = typer.Option(False, help="List the runs and whether each is finished, run nothing."),
 ) -> None:
     """Run a sweep: the product of suites x shots x ablation rows x seeds, each an evolve run with its
@@ -651,6 +668,7 @@ def sweep_cmd(
     for what, asked, valid in (
         ("--seed", seeds, sorted({r.seed for r in runs})),
         ("--suite", suites, list(dict.fromkeys(r.suite for r in runs))),
+        ("--shots", shots, sorted({r.shots for r in runs})),
     ):
         bad = [a for a in asked or [] if a not in valid]
         if bad:
@@ -664,7 +682,7 @@ def sweep_cmd(
         artifacts = ArtifactRoot(root)
         for r in runs:
             done = finished(Path(artifacts.run_dir(r.run)), r.config)
-            skipped = not_selected(r, seeds, suites)
+            skipped = not_selected(r, seeds, suites, shots)
             state = (
                 "finished"
                 if done
@@ -688,7 +706,7 @@ def sweep_cmd(
     from flows.sweep import sweep
 
     with reported():
-        record = sweep(str(config), root=root, seeds=seeds, suites=suites)
+        record = sweep(str(config), root=root, seeds=seeds, suites=suites, shots=shots)
     typer.echo("")
     for entry in record["runs"]:
         typer.echo(f"{entry['status']:<10.10}  {entry['run']}")

@@ -134,12 +134,18 @@ def sweep_name(path: str | Path) -> str:
     return Path(path).stem
 
 
-def not_selected(r: SweepRun, seeds: list[int] | None, suites: list[str] | None) -> list[str]:
-    """Which of the run's coordinates ("seed", "suite") the `--seed` / `--suite` choice leaves out
-    (None: all of the sweep's); empty when the run is selected."""
+def not_selected(
+    r: SweepRun, seeds: list[int] | None, suites: list[str] | None, shots: list[int] | None = None
+) -> list[str]:
+    """Which of the run's coordinates ("seed", "suite", "shots") the `--seed` / `--suite` / `--shots`
+    choice leaves out (None: all of the sweep's); empty when the run is selected."""
     return [
         what
-        for what, keep in (("seed", seeds is None or r.seed in seeds), ("suite", suites is None or r.suite in suites))
+        for what, keep in (
+            ("seed", seeds is None or r.seed in seeds),
+            ("suite", suites is None or r.suite in suites),
+            ("shots", shots is None or r.shots in shots),
+        )
         if not keep
     ]
 
@@ -177,10 +183,15 @@ def _sweep_run_name() -> str:
 
 @flow(name="seil-sweep", flow_run_name=_sweep_run_name, log_prints=True)
 def sweep(
-    config_path: str, root: str = "artifacts", seeds: list[int] | None = None, suites: list[str] | None = None
+    config_path: str,
+    root: str = "artifacts",
+    seeds: list[int] | None = None,
+    suites: list[str] | None = None,
+    shots: list[int] | None = None,
 ) -> dict[str, Any]:
     """Every run of the sweep at `config_path`, one after another (each stage already uses the
-    machine's workers). `seeds`, `suites`: only these of the sweep's (the rest are listed as not run)."""
+    machine's workers). `seeds`, `suites`, `shots`: only these of the sweep's (the rest are listed as
+    not run)."""
     from flows.evolve import evolve, run_root
 
     logger = get_run_logger()
@@ -217,7 +228,7 @@ def sweep(
             say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
             write_json(folder / "sweep.json", record)
             continue
-        skipped = not_selected(r, seeds, suites)
+        skipped = not_selected(r, seeds, suites, shots)
         if skipped:
             entry["status"] = f"not run ({' and '.join(skipped)} not selected)" + (
                 " (finished by other code)" if done is None else ""
@@ -262,10 +273,11 @@ def committed(
     results: str | Path = "results",
     seeds: list[int] | None = None,
     suites: list[str] | None = None,
+    shots: list[int] | None = None,
 ) -> bool:
-    """True when every run of the sweep that `seeds` / `suites` select is in `results`/runs/,
+    """True when every run of the sweep that `seeds` / `suites` / `shots` select is in `results`/runs/,
     finished with its config by the current stage code (so re-making it would reproduce it)."""
-    runs = [r for r in load_sweep(config_path)[1] if not not_selected(r, seeds, suites)]
+    runs = [r for r in load_sweep(config_path)[1] if not not_selected(r, seeds, suites, shots)]
     return all(finished(Path(results) / "runs" / r.run, r.config) for r in runs)
 
 

@@ -14,16 +14,18 @@ collect() {  # collect SWEEP: its records from artifacts/ into results/ (flows.s
   .venv/bin/python -c 'import sys; from flows.sweep import collect; collect(sys.argv[1])' "$1"
 }
 
-committed() {  # committed SWEEP SEED [SUITE]: every run the step selects is in results/, finished
+committed() {  # committed SWEEP SEED [SUITE [SHOTS]]: every run the step selects is in results/, finished
   .venv/bin/python -c 'import sys; from flows.sweep import committed
-name, seed, suites = sys.argv[1], int(sys.argv[2]), sys.argv[3:] or None
-sys.exit(0 if committed(f"configs/sweeps/{name}.yaml", seeds=[seed], suites=suites) else 1)' "$@"
+name, seed = sys.argv[1], int(sys.argv[2])
+suites = sys.argv[3:4] or None
+shots = [int(n) for n in sys.argv[4:5]] or None
+sys.exit(0 if committed(f"configs/sweeps/{name}.yaml", seeds=[seed], suites=suites, shots=shots) else 1)' "$@"
 }
 
-step() {  # step SWEEP SEED [SUITE]
+step() {  # step SWEEP SEED [SUITE [SHOTS]]
   if committed "$@"; then echo "[run.sh] $*: committed in results/, skipped"; return; fi
   # a failed run is listed in the sweep's record, not fatal
-  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --seed "$2" ${3:+--suite "$3"} || true
+  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --seed "$2" ${3:+--suite "$3"} ${4:+--shots "$4"} || true
   collect "$1"
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
@@ -35,9 +37,10 @@ step() {  # step SWEEP SEED [SUITE]
 # the SEIL rows, the controls and the ablations are re-made under this protocol with the harvesting
 # loop (issue 19). A step whose runs are all committed in results/, finished by the current stage
 # code, is skipped (artifacts/ is a cache; a fresh clone has none).
-step cpu-baseline 0 libero_object
-step cpu-baseline 1 libero_object
-step cpu-baseline 2 libero_object
-step cpu-baseline 0 libero_spatial
-step cpu-baseline 1 libero_spatial
-step cpu-baseline 2 libero_spatial
+# 1 shot first (3 seeds), then 2 shots: a step is one seed of one suite at one shot count (~20 min
+# on 2 cores: the two rows' demos, training and evaluation).
+for suite in libero_object libero_spatial; do
+  for shots in 1 2; do
+    for seed in 0 1 2; do step cpu-baseline "$seed" "$suite" "$shots"; done
+  done
+done

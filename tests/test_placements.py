@@ -72,3 +72,20 @@ def test_manifest_check_finds_overlaps_and_unknown_starts():
     assert "1 of 2 demo/rollout starts are evaluation starts" in manifest.describe(bad)
     unknown = manifest.check({"demos.zarr": _rows(None, source="unknown")}, {}, evaluation)
     assert unknown["disjoint"] is None and "unknown" in manifest.describe(unknown)
+
+
+def test_placement_seeds_differ_by_run_seed_purpose_task_and_index():
+    from seil_core.demos import placement_seed
+
+    seeds = {
+        placement_seed(s, purpose, task, i, *extra)
+        for s in (0, 1)
+        for purpose in ("demos", "rollouts")
+        for task in (0, 3)
+        for i in (0, 1)
+        for extra in ((), (1,))
+    }
+    assert len(seeds) == 32 and all(0 <= x < 2**31 for x in seeds)  # the run's seed chooses the demo set
+    assert placement_seed(0, "demos", 0, 0) == placement_seed(0, "demos", 0, 0)
+    with pytest.raises(KeyError):
+        placement_seed(0, "eval", 0, 0)  # evaluation never samples: it uses the official states

@@ -219,7 +219,7 @@ def test_interrupted_sweep_records_the_run_as_stopped(tmp_path):
     assert [r["status"].split(" ")[0] for r in record["runs"]] == ["stopped", "pending"], record["runs"]
 
 
-def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
+def test_sweep_refuses_a_seed_suite_or_shots_it_does_not_hold(tmp_path):
     from typer.testing import CliRunner
 
     from flows.cli import app
@@ -245,6 +245,21 @@ def test_sweep_refuses_a_seed_or_suite_it_does_not_hold(tmp_path):
     assert all(line.endswith("seed1") for line in lines[2:]) and all(line.endswith("seed0") for line in lines[:2]), (
         lines
     )
+    # --shots: a sweep over 1 and 2 shots runs only the chosen count; an absent one is refused
+    shots = _write(
+        tmp_path / "shots.yaml",
+        TINY_SWEEP.replace("run: {selection: {k: 1}}", "run: {selection: {k: 1}}\nshots: [1, 2]"),
+    )
+    res = CliRunner().invoke(app, ["sweep", "--config", str(shots), "--shots", "3"])
+    assert res.exit_code == 2 and "--shots 3: not in" in res.output and "its values: 1, 2)" in res.output, res.output
+    res = CliRunner().invoke(
+        app, ["sweep", "--config", str(shots), "--root", str(tmp_path / "art"), "--dry-run", "--shots", "2"]
+    )
+    assert res.exit_code == 0, res.output
+    states = {line.split("  ")[-1]: line.split("  ")[0] for line in res.output.splitlines()}
+    assert len(states) == 4 and all(
+        state == ("to run" if "-2shot-" in run else "not run (shots not selected)") for run, state in states.items()
+    ), states
 
 
 def test_a_run_recorded_before_a_field_existed_is_the_same_run():
