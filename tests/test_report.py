@@ -649,3 +649,25 @@ def test_episode_records_from_the_stage_path_or_the_summary(sweep_dir: Path, tmp
     ema.unlink()
     path.write_text(json.dumps(summary))
     assert markdown(sweep_dir) == expected
+
+
+def test_baseline_only_sweep_reports_no_seil_method(tmp_path: Path):
+    """A sweep whose rows stop at round 0 (the held-out protocol's baseline cells): Table I lists the
+    baseline alone, under a heading that says there is no SEIL round, and the ablation table has no
+    "last" column repeating round 0; the orderings still compare the rows."""
+    runs = {
+        (row, 1, seed): ([(rate, rate, None, None)], 0.1, None)
+        for row, rate in (("baseline", 0.7), ("baseline-official", 0.5))
+        for seed in (0, 1)
+    }
+    md = markdown(write_sweep(tmp_path, "base", ["baseline", "baseline-official"], runs))
+    table = md[md.index("## Table I") : md.index("## Ablation")]
+    assert table.startswith("## Table I: success rate (%), baseline (round 0; no SEIL round), row `baseline`")
+    assert "| libero_object | baseline | " + cell(28, 40, "70.0 / 70.0") + " |" in table
+    assert "SEIL" not in table.split("\n", 1)[1]
+    ablation = section(md, "### libero_object, 1-shot: Official initial states, base model")
+    assert "| row | round 0 |\n" in ablation and "last" not in ablation
+    claim = table_row(
+        section(md, "## Against the paper's orderings"), "demos from evaluation states > from fresh placements"
+    )
+    assert claim[4] == "50.0 / 70.0" and claim[-2] == "disagrees", claim

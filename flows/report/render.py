@@ -33,7 +33,9 @@ def _round_label(k: int | str) -> str:
 
 
 def table1_markdown(sweep: Sweep, cells: dict) -> list[str]:
-    lines = [f"## Table I: success rate (%), baseline (round 0) and SEIL (last round), row `{table1_row(sweep)}`", ""]
+    methods = _unique(k[1] for k in cells) or list(METHODS)
+    what = "baseline (round 0) and SEIL (last round)" if "SEIL" in methods else "baseline (round 0; no SEIL round)"
+    lines = [f"## Table I: success rate (%), {what}, row `{table1_row(sweep)}`", ""]
     suites = sorted({k[0] for k in cells})
     shots = sorted({k[2] for k in cells})
     for model in MODELS:
@@ -44,7 +46,7 @@ def table1_markdown(sweep: Sweep, cells: dict) -> list[str]:
                 [
                     [suite, method, *(cells.get((suite, method, n, view, model), Stat()).cell() for n in shots)]
                     for suite in suites
-                    for method in METHODS
+                    for method in methods
                 ],
             )
     return lines
@@ -58,6 +60,8 @@ def ablation_markdown(sweep: Sweep) -> list[str]:
             continue
         cells = by_round([r for runs in rows.values() for r in runs])  # for the round columns and views
         rounds = _unique(k for k, _, _ in cells)
+        if rounds == [0, LAST]:  # round 0 only (a baseline sweep): its last round is round 0 again
+            rounds = [0]
         for view in _unique(v for _, v, _ in cells):
             lines += [f"### {suite}, {shots}-shot: {VIEW_TITLES[view]}, base model", ""]
             lines += _md_table(

@@ -156,18 +156,30 @@ def table1_row(sweep: Sweep) -> str:
     return "seil" if "seil" in sweep.rows else sweep.rows[0]
 
 
+def table1_methods(sweep: Sweep) -> dict[str, int | str]:
+    """Table I's methods (name -> round): baseline and SEIL, or the baseline alone when every
+    finished run of Table I's row stopped at round 0 (a baseline sweep: its "SEIL" would be its
+    round 0 again)."""
+    row = table1_row(sweep)
+    finished = [r for (_, _, name), runs in groups(sweep).items() if name == row for r in runs if r.summary]
+    if finished and all(len(r.summary.get("rounds", [])) <= 1 for r in finished):
+        return {"baseline": 0}
+    return METHODS
+
+
 def table1(sweep: Sweep) -> dict[tuple[str, str, int, str, str], Stat]:
     """Table I's cells by (suite, method, shots, view, model), for every listed suite and shots of
-    Table I's row (a setting whose runs are all missing gets n = 0)."""
+    Table I's row (a setting whose runs are all missing gets n = 0); methods: `table1_methods`."""
     row = table1_row(sweep)
     settings = {(s, n): runs for (s, n, r), runs in groups(sweep).items() if r == row}
     views = views_measured(r for runs in settings.values() for r in runs)
+    methods = table1_methods(sweep)
     return {
         (suite, method, shots, view, model): stat(runs, view, model, round_)
         for view in views
         for model in MODELS
         for (suite, shots), runs in settings.items()
-        for method, round_ in METHODS.items()
+        for method, round_ in methods.items()
     }
 
 
