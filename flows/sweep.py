@@ -281,7 +281,9 @@ def committed(
     return all(finished(Path(results) / "runs" / r.run, r.config) for r in runs)
 
 
-RECORDS = ("summary.json", "config.yaml", "round-*/eval-*.json")  # what `seil report` reads of a run
+# what `seil report` reads of a run, and its manifest of initial states (seil_core/manifest.py:
+# which state every demo, rollout and evaluation episode started from)
+RECORDS = ("summary.json", "config.yaml", "round-*/eval-*.json", "init_states.json")
 
 
 def collect(name: str, root: str | Path = "artifacts", results: str | Path = "results") -> dict[str, Any]:

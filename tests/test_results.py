@@ -37,7 +37,8 @@ INTERVAL_RUNS = (
 
 
 def _reported() -> set[str]:
-    """Every line of a committed report, and of results/intervals.py's tables of the committed records."""
+    """Every line of a committed report, and of results/intervals.py's and results/replay.py's tables
+    of the committed records."""
     import subprocess
     import sys
 
@@ -45,6 +46,8 @@ def _reported() -> set[str]:
     for runs, folder in INTERVAL_RUNS:
         cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs, "--dir", str(REPO / folder)]
         lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
+    cmd = [sys.executable, str(REPO / "results" / "replay.py")]
+    lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
     return lines
 
 

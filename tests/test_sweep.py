@@ -294,6 +294,7 @@ def _finished_run(run_dir: Path, cfg, code: str | None = None) -> Path:
     _write(run_dir / "summary.json", json.dumps(summary))
     _write(run_dir / "config.yaml", "seed: 0\n")
     _write(run_dir / "round-0" / "eval-base.json", '{"success_rate": 0.5}')
+    _write(run_dir / "init_states.json", '{"check": {"disjoint": true}}')
     _write(run_dir / "round-0" / "policy" / "model.pt", "weights")
     return run_dir
 
@@ -341,6 +342,7 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
         dst = results / "runs" / src.name
         assert sorted(str(p.relative_to(dst)) for p in dst.rglob("*") if p.is_file()) == [
             "config.yaml",
+            "init_states.json",
             "round-0/eval-base.json",
             "summary.json",
         ]
