@@ -54,7 +54,7 @@ def main() -> None:
         resume=True,
         progress=True,
         threads=1,
-        overrides={"obs_mode": cfg.obs, "ema_decay": cfg.policy.ema_decay, "lr_schedule": other},
+        overrides={"obs_mode": cfg.obs, **cfg.policy.overrides(), "lr_schedule": other},
     )
     print(f"retrained with {other} lr in {time.time() - t0:.0f} s: {retrained}", flush=True)
     results = {}

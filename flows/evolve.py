@@ -164,10 +164,12 @@ def round_flow(
     selector: Artifact | None,
     history: list[float],
     index: str | None = None,
+    previous: Artifact | None = None,
 ) -> dict[str, Any]:
-    """One round: train, evaluate, and (unless the run stops here) record, select and merge."""
+    """One round: train (with `policy.retrain: finetune`, from the `previous` round's policy),
+    evaluate, and (unless the run stops here) record, select and merge."""
     with interrupt_stages_on_exit():  # a stop must not wait for the stages running in the threads
-        return _round(cfg, run_dir, round_index, pool, selector, history, index)
+        return _round(cfg, run_dir, round_index, pool, selector, history, index, previous)
 
 
 def _round(
@@ -178,6 +180,7 @@ def _round(
     selector: Artifact | None,
     history: list[float],
     index: str | None,
+    previous: Artifact | None,
 ) -> dict[str, Any]:
     logger = get_run_logger()
     rd = Path(run_dir) / f"round-{round_index:03d}"
@@ -200,7 +203,7 @@ def _round(
                 rd / "policy",
                 label=f"train-policy r{round_index}",
                 params={"round": round_index},
-                inputs={"pool": pool},
+                inputs={"pool": pool, **({"previous": previous} if cfg.policy.retrain == "finetune" else {})},
                 index=index,
             )
         ),
@@ -229,24 +232,26 @@ def _round(
     per_task_perturbed = per_task_of("perturbed") if sr_perturbed else None
     history = [*history, sr["base"]]
     stop = round_index >= cfg.evolution.rounds or saturated(history, cfg.evolution.patience)
-    next_pool = None
+    next_pool = selected = None
     if not stop and not cfg.evolution.grow_pool:  # the control: the next round retrains the same pool
         next_pool = pool
     elif not stop:
-        models = MODELS if cfg.rollout.maug else ("base",)
+        plan = cfg.rollout.plan(round_index)
+        models = [m for m, _ in plan]
+        names = {(m, sc): m if models.count(m) == 1 else f"{m}-{sc}" for m, sc in plan}
         records = {
-            m: run_stage(
+            names[m, sc]: run_stage(
                 "record",
                 cfg,
-                rd / f"rollouts-{m}.zarr",
-                label=f"record-{m} r{round_index}",
-                params={"model": m, "round": round_index},
+                rd / f"rollouts-{names[m, sc]}.zarr",
+                label=f"record-{names[m, sc]} r{round_index}",
+                params={"model": m, "round": round_index, "scenes": sc},
                 inputs={"policy": policy},
                 index=index,
             )
-            for m in models
+            for m, sc in plan
         }
-        recorded = {f"rollouts_{m}": note(f"record-{m}", *_result(f)) for m, f in records.items()}
+        recorded = {f"rollouts_{n.replace('-', '_')}": note(f"record-{n}", *_result(f)) for n, f in records.items()}
         selected = note(
             "select",
             *_result(
@@ -285,11 +290,14 @@ def _round(
     )
     return {
         "round": round_index,
+        "training": {k: v for k, v in policy.info.items() if k != "checkpoint"},
+        "harvest": None if selected is None else {**selected.info, "pool": next_pool.info.get("episodes")},
         "success_rate": sr,
         "success_rate_perturbed": sr_perturbed,
         "per_task": per_task,
         "per_task_perturbed": per_task_perturbed,
         "pool": next_pool,
+        "policy": policy,
         "stopped": stop,
         "stages": stages,
     }
@@ -317,6 +325,27 @@ def evolve(
         return _evolve(config, name, t0, run_dir, index, dask_address, dask_local)
 
 
+def pretrained_digest(path: str | None) -> str | None:
+    """The sha256 of the selector's pretrained weights (its stage key holds what the file holds, not
+    only its name); a clear error for a file that is not there, before any stage runs."""
+    if path is None:
+        return None
+    import hashlib
+
+    from seil_core.config import ConfigError
+
+    if not Path(path).is_file():
+        raise ConfigError(
+            f"selector.pretrained_path: {path}: no such file (a torchvision resnet18 state_dict you have; "
+            "nothing is downloaded), or null to train the selector's encoder from scratch"
+        )
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def _evolve(
     config: RunConfig,
     name: str,
@@ -327,6 +356,8 @@ def _evolve(
     dask_local: int,
 ) -> dict[str, Any]:
     stages: dict[str, dict] = {}
+    # a missing weights file fails now, not after the demos
+    pretrained = pretrained_digest(config.selector.pretrained_path) if config.selector.enabled else None
     demos, cached = _result(
         run_stage("expert-demos", config, run_dir / "demos.zarr", label="expert-demos", index=index)
     )
@@ -339,23 +370,24 @@ def _evolve(
                 config,
                 run_dir / "selector",
                 label="train-selector",
+                params={"pretrained_sha256": pretrained},
                 inputs={"demos": demos},
                 index=index,
             )
         )
         stages["train-selector"] = _stage_record(selector, cached)
 
-    pool, history, rounds = demos, [], []
+    pool, previous, history, rounds = demos, None, [], []
     with dask_cluster(dask_address, dask_local) as address:
         for round_index in range(config.evolution.rounds + 1):
             result = round_flow.with_options(
                 flow_run_name=f"{name}-round-{round_index:03d}", task_runner=round_task_runner(address)
-            )(config, str(run_dir), round_index, pool, selector, history, index)
+            )(config, str(run_dir), round_index, pool, selector, history, index, previous)
             rounds.append(result)
             history.append(result["success_rate"]["base"])
             if result["stopped"]:
                 break
-            pool = result["pool"]
+            pool, previous = result["pool"], result["policy"]
 
     from seil_core import manifest
 
@@ -366,7 +398,7 @@ def _evolve(
         "run_dir": str(run_dir),
         "initial_states": starts,
         "config": config.dump(),
-        "rounds": [{k: v for k, v in r.items() if k != "pool"} for r in rounds],
+        "rounds": [{k: v for k, v in r.items() if k not in ("pool", "policy")} for r in rounds],
         "run_stages": stages,
         "started": t0,
         "wall_seconds": time.time() - t0,

@@ -77,24 +77,46 @@ def demos_body(cfg: RunConfig, out: str) -> dict:
     return {"episodes": len(store)}
 
 
-def train_body(cfg: RunConfig, out: str, pool: Artifact, round: int) -> dict:
+def train_body(cfg: RunConfig, out: str, pool: Artifact, round: int, previous: Artifact | None = None) -> dict:
+    """pi_k on the pool: from scratch, or (`policy.retrain: finetune`) from the `previous` round's
+    weights; its steps fixed or scaled with the pool (`PolicySection.steps_for`). Also measures how
+    far apart the base and EMA models act on the pool (M_aug's action distance)."""
+    from seil_core.ema import checkpoint_action_distance
+    from seil_core.store import open_finished
     from seil_core.train import train
 
+    episodes = len(open_finished(pool.path))
+    steps = cfg.policy.steps_for(episodes)
     ckpt = train(
         pool.path,
         out,
         preset=cfg.policy.preset,
-        steps=cfg.policy.train_steps,
+        steps=steps,
         seed=cfg.seed + round,
         resume=True,
         progress=_progress("steps") or False,
-        overrides={"obs_mode": cfg.obs, "ema_decay": cfg.policy.ema_decay},
+        overrides={"obs_mode": cfg.obs, **cfg.policy.overrides()},
         threads=None if cfg.workers > 2 else 1,
+        init_from=_checkpoint(previous) if previous is not None else None,
     )
-    return {"checkpoint": str(ckpt)}
+    return {
+        "checkpoint": str(ckpt),
+        "pool_episodes": episodes,
+        "steps": read_step(ckpt),
+        "finetuned": previous is not None,
+        "ema_action_distance": round_sr(checkpoint_action_distance(ckpt, pool.path)),
+    }
 
 
-def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int) -> dict:
+def read_step(checkpoint: str | Path) -> int:
+    from seil_core.policy import read_checkpoint
+
+    return int(read_checkpoint(checkpoint)["step"])
+
+
+def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int, scenes: str) -> dict:
+    """One rollout set of the round's plan (`RolloutSection.plan`): `model` on the round's start
+    scenes as they are (`scenes` 'default') or under E_aug ('eaug')."""
     from envs.eaug import EAug
     from seil_core.rollout import record_rollouts
 
@@ -104,11 +126,11 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
         ema=model == "ema",
         tasks=cfg.tasks,
         episodes=cfg.rollout.per_model,
-        eaug=EAug(magnitude=cfg.rollout.eaug_magnitude) if cfg.rollout.eaug else None,
+        eaug=EAug(magnitude=cfg.rollout.eaug_magnitude) if scenes == "eaug" else None,
         round=round,
         workers=_side_by_side_workers(cfg) if cfg.rollout.maug else cfg.workers,
         seed=cfg.seed * 1000 + round * 10 + (model == "ema"),
-        # the same start scenes for base and EMA; E_aug's offsets differ (their seeds do)
+        # the same start scenes for every model and set; E_aug's offsets differ (their seeds do)
         starts=cfg.rollout.starts,
         placement_seed=cfg.seed * 1000 + round * 10,
         out=out,
@@ -121,35 +143,69 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
     return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
 
 
-def selector_body(cfg: RunConfig, out: str, demos: Artifact) -> dict:
-    from seil_core.selector import SelectorConfig, train_selector
+def selector_body(cfg: RunConfig, out: str, demos: Artifact, pretrained_sha256: str | None = None) -> dict:
+    """The selector on the expert demos (less `selector.holdout_per_task` per task, on which its
+    accuracy is measured); `pretrained_sha256` keys the pretrained encoder's file content."""
+    from seil_core.selector import SelectorConfig, describe, train_selector
 
-    train_selector(
-        demos.path, out, SelectorConfig(variant=cfg.selector.variant, epochs=cfg.selector.epochs, seed=cfg.seed)
+    config = SelectorConfig(
+        variant=cfg.selector.variant,
+        epochs=cfg.selector.epochs,
+        seed=cfg.seed,
+        holdout_per_task=cfg.selector.holdout_per_task,
+        pretrained_path=cfg.selector.pretrained_path,
     )
-    return {}
+    train_selector(demos.path, out, config)
+    summary = describe(out)
+    return {
+        "train_accuracy": summary["train_accuracy"],
+        "val_accuracy": summary["val_accuracy"],
+        "val_episodes": summary["val_episodes"],
+    }
 
 
 def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None, **rollouts: Artifact) -> dict:
     """Recorded demos (successes of every rollout store) -> scored -> k per task by the scheme.
-    Without the selector every success is kept."""
+    Without the selector every success is kept. Every kept episode records its Fig. 4 category
+    (`seil_core.rollout.categories`); the info holds the round's harvest (`harvest`) and the
+    selector's accuracy on the recorded successes, which it never trained on."""
+    from seil_core.rollout import categories, harvest
     from seil_core.store import concat, open_finished, write_subset
 
     stores = [open_finished(a.path) for _, a in sorted(rollouts.items())]
     work = Path(out).parent / f".{Path(out).name}.work"
     work.mkdir(parents=True, exist_ok=True)
     rd = concat(stores, work / "recorded.zarr") if len(stores) > 1 else stores[0]
+    metas = rd.metas()
+    category = categories(metas)
+    info: dict[str, Any] = {}
     if selector is None:
-        keep = [i for i, m in enumerate(rd.metas()) if m.success]
-        store = write_subset(rd, keep, out)
+        keep = [i for i, m in enumerate(metas) if m.success]
+        store = write_subset(rd, keep, out, extra=[{**metas[i].extra, "category": category[i]} for i in keep])
     else:
         from seil_core.selection import select
         from seil_core.selector import score
 
         scored = score(selector.path, rd.path, work / "scored.zarr")
-        store = select(scored.path, out, k=cfg.selection.k, scheme=cfg.selection.scheme, seed=cfg.seed + round)
+        wins = [m for m in scored.metas() if m.success]
+        if wins:
+            right = sum(m.extra["selector_task"] == m.task_name for m in wins)
+            info["selector_accuracy"] = {
+                "correct": right,
+                "episodes": len(wins),
+                "accuracy": round_sr(right / len(wins)),
+            }
+        store = select(
+            scored.path,
+            out,
+            k=cfg.selection.k,
+            scheme=cfg.selection.scheme,
+            seed=cfg.seed + round,
+            labels=[{"category": c} for c in category],
+        )
+    selected = store.metas()
     shutil.rmtree(work, ignore_errors=True)
-    return {"selected": len(store)}
+    return {"selected": len(store), "harvest": harvest(metas, selected), **info}
 
 
 def merge_body(cfg: RunConfig, out: str, pool: Artifact, selected: Artifact) -> dict:

@@ -7,10 +7,11 @@ stage's knobs live in one section, and a stage's cache key takes the dumps of it
 (`flows/stages.py`, `Stage.sections`):
 
     demos      round 0's pool: expert demos per task, or your own store
-    policy     the policy's preset, optimizer steps and EMA decay (M_aug's tau)
+    policy     the policy's preset, optimizer steps (fixed or scaled with the pool), from scratch or
+               fine-tuned, and M_aug's EMA (tau, warm-up)
     evolution  how many rounds, when to stop, whether the pool grows (the control)
-    rollout    rollouts per task per model, E_aug and M_aug
-    selector   the trajectory selector (on/off, input variant, epochs)
+    rollout    rollouts per task per model, E_aug and M_aug, which model rolls out where (the mix)
+    selector   the trajectory selector (on/off, input variant, epochs, held-out demos, pretrained encoder)
     selection  how many recorded demos per task join the pool, and in which order
     eval       evaluation episodes per task and the perturbed view
 
@@ -29,6 +30,7 @@ import yaml
 
 from envs.suites import SIM_MODES, SUITES
 from seil_core.errors import SeilError
+from seil_core.policy_config import CPU_EMA_DECAY, PolicyConfig
 
 Suite = Literal[SUITES]  # the four LIBERO suites, listed once (envs/suites.py)
 Sim = Literal[SIM_MODES]
@@ -78,9 +80,63 @@ class PolicySection(Section):
         "cpu", description="Policy size and training settings: 'paper' is BAKU's, 'cpu' fits a 2-core CPU."
     )
     train_steps: int | None = pydantic.Field(
-        None, ge=1, description="Optimizer steps per round; null: the preset's default."
+        None,
+        ge=1,
+        description="Optimizer steps per round (with steps_per_episode: the fewest); null: the preset's default.",
     )
-    ema_decay: float = pydantic.Field(0.999, gt=0, lt=1, description="EMA decay tau per step (paper: 0.999).")
+    steps_per_episode: int | None = pydantic.Field(
+        None,
+        ge=1,
+        le=100_000,
+        description="Scale training with the pool: a pool of E episodes trains max(train_steps, "
+        "steps_per_episode * E) steps, at most max_train_steps; null: train_steps for every pool.",
+    )
+    max_train_steps: int | None = pydantic.Field(
+        None, ge=1, description="Most optimizer steps of a scaled round (steps_per_episode); null: no cap."
+    )
+    retrain: Literal["scratch", "finetune"] = pydantic.Field(
+        "scratch",
+        description="Rounds 1..: train from scratch (new weights, training seed seed + round), or fine-tune "
+        "the previous round's base and EMA weights (and keep its normalisation) on the grown pool.",
+        # the previous round's policy is then an input of the stage, and inputs are in its key
+        **_schedule(),
+    )
+    ema_decay: float | None = pydantic.Field(
+        None,
+        gt=0,
+        lt=1,
+        description=f"M_aug's EMA decay tau per optimizer step; null: the preset's (paper 0.999, cpu {CPU_EMA_DECAY}).",
+    )
+    ema_warmup: Literal["none", "timm", "debias"] | None = pydantic.Field(
+        None,
+        description="EMA warm-up (seil_core/ema.py): 'none', the paper's formula from the first step; 'timm', "
+        "decay min(tau, (1+n)/(10+n)); 'debias', Adam's bias correction (no share of the initial weights); "
+        "null: the preset's (paper 'none', cpu 'debias').",
+    )
+
+    @pydantic.model_validator(mode="after")
+    def _steps_consistent(self):
+        if self.max_train_steps is not None and self.steps_per_episode is None:
+            raise ValueError("policy.max_train_steps caps scaled training: set policy.steps_per_episode too")
+        fewest = self.train_steps or PolicyConfig.preset(self.preset).steps
+        if self.max_train_steps is not None and self.max_train_steps < fewest:
+            raise ValueError(
+                f"policy.max_train_steps ({self.max_train_steps}) is below the fewest steps of a round "
+                f"({fewest}, {'train_steps' if self.train_steps else 'the preset'}'s); raise it or lower train_steps"
+            )
+        return self
+
+    def steps_for(self, pool_episodes: int) -> int | None:
+        """Optimizer steps of a round training on a pool of `pool_episodes` episodes; None: the preset's."""
+        if self.steps_per_episode is None:
+            return self.train_steps
+        steps = max(self.train_steps or PolicyConfig.preset(self.preset).steps, self.steps_per_episode * pool_episodes)
+        return steps if self.max_train_steps is None else min(steps, self.max_train_steps)
+
+    def overrides(self) -> dict[str, Any]:
+        """The PolicyConfig fields this section sets on top of the preset (`seil_core.train.train`)."""
+        given = {"ema_decay": self.ema_decay, "ema_warmup": self.ema_warmup}
+        return {k: v for k, v in given.items() if v is not None}
 
 
 class EvolutionSection(Section):
@@ -104,10 +160,17 @@ class EvolutionSection(Section):
     )
 
 
-class RolloutSection(Section):
-    """Each round's rollouts: the base model (and with M_aug its EMA copy) in perturbed scenes."""
+MIXES = ("same", "base-default-ema-eaug", "all")  # RolloutSection.mix
+Scenes = Literal["default", "eaug"]  # a rollout set's scenes: fresh placements as they are, or under E_aug
 
-    per_model: int = pydantic.Field(25, ge=1, description="Rollouts per task per model per round (paper: 25).")
+
+class RolloutSection(Section):
+    """Each round's rollouts: the base model (and with M_aug its EMA copy) on the round's start
+    scenes, as they are or under E_aug. `plan` says which model rolls out on which scenes."""
+
+    per_model: int = pydantic.Field(
+        25, ge=1, description="Rollouts per task per model (and per scene set) per round (paper: 25)."
+    )
     eaug: bool = pydantic.Field(True, description="E_aug: perturb initial object positions in rollouts.")
     eaug_magnitude: float = pydantic.Field(
         0.03, gt=0, le=0.2, description="E_aug offset bound in metres (max |dx|, |dy|)."
@@ -115,11 +178,45 @@ class RolloutSection(Section):
     maug: bool = pydantic.Field(
         True, description="M_aug: the EMA model rolls out beside the base model.", **_schedule()
     )
+    mix: Literal[MIXES] = pydantic.Field(
+        "same",
+        description="Which model rolls out where (the paper's Fig. 4): 'same', every model on the same scenes, "
+        "under E_aug when `eaug` is on; 'base-default-ema-eaug', the base model on the default scenes and the "
+        "EMA model under E_aug (P1+P2+P5, the paper's best); 'all', base and EMA on the default scenes and the "
+        "EMA model under E_aug as well (every P-category, P1-P5; 1.5x the rollouts). The last two need maug "
+        "and eaug.",
+        **_schedule(),  # it picks the record stages and their `scenes`, which are in their keys
+    )
+    eaug_first_round: bool = pydantic.Field(
+        True,
+        description="E_aug in the first harvest (round 0's rollouts, which train round 1); false: default scenes "
+        "then, E_aug from the next round on (Table II's '+ E_aug only' row: '-' in round 1).",
+        **_schedule(),
+    )
     starts: Literal["sampled", "official"] = pydantic.Field(
         "sampled",
         description="Where rollouts start before E_aug: 'sampled', fresh placements (the same scenes for the base "
         "and EMA model; never an evaluation state); 'official', the official initial states (the old protocol).",
     )
+
+    @pydantic.model_validator(mode="after")
+    def _mix_needs_both(self):
+        if self.mix != "same" and not (self.maug and self.eaug):
+            raise ValueError(
+                f"rollout.mix {self.mix!r} puts the EMA model under E_aug: it needs rollout.maug and "
+                f"rollout.eaug true (got maug {self.maug}, eaug {self.eaug}); or use mix 'same'"
+            )
+        return self
+
+    def plan(self, round: int) -> tuple[tuple[str, Scenes], ...]:
+        """The (model, scenes) rollout sets of round `round`'s harvest, in recording order."""
+        eaug = self.eaug and (round > 0 or self.eaug_first_round)
+        ema_scenes: Scenes = "eaug" if eaug else "default"
+        if self.mix == "same":
+            return tuple((m, ema_scenes) for m in (("base", "ema") if self.maug else ("base",)))
+        if self.mix == "base-default-ema-eaug":
+            return (("base", "default"), ("ema", ema_scenes))
+        return (("base", "default"), ("ema", "default"), *((("ema", "eaug"),) if eaug else ()))
 
 
 class SelectorSection(Section):
@@ -132,6 +229,27 @@ class SelectorSection(Section):
         "image", description="Selector input: first frame + actions, or actions only (the paper's ablation)."
     )
     epochs: int = pydantic.Field(80, ge=1, description="Selector training epochs (paper: 80).")
+    holdout_per_task: int = pydantic.Field(
+        0,
+        ge=0,
+        le=49,
+        description="Expert demos per task held out of the selector's training to measure its accuracy (Table V); "
+        "they still join the pool. Each round's recorded successes, which it never trains on, are measured too.",
+    )
+    pretrained_path: str | None = pydantic.Field(
+        None,
+        description="A torchvision ResNet-18 state_dict file you have, to start the image encoder from (the "
+        "paper's is pretrained); null: from scratch. Never downloaded.",
+    )
+
+    @pydantic.model_validator(mode="after")
+    def _pretrained_needs_image(self):
+        if self.pretrained_path is not None and self.variant != "image":
+            raise ValueError(
+                f"selector.pretrained_path ({self.pretrained_path}) is for the image encoder; "
+                "the 'sequence' variant has none: drop it or use variant 'image'"
+            )
+        return self
 
 
 class SelectionSection(Section):
@@ -238,6 +356,17 @@ class RunConfig(pydantic.BaseModel):
         if bad or not v or len(set(v)) != len(v):
             raise ValueError(f"tasks must be distinct indices 0-9, got {list(v)}")
         return sorted(v)
+
+    @pydantic.model_validator(mode="after")
+    def _holdout_leaves_training_demos(self):
+        held, shots = self.selector.holdout_per_task, self.demos.shots
+        if self.selector.enabled and held and self.demos.store is None and held >= shots:
+            raise ValueError(
+                f"selector.holdout_per_task ({held}) leaves no expert demo of {shots} per task (demos.shots) to "
+                f"train the selector on; hold out fewer than {shots}, or 0 (its accuracy is then measured on "
+                "the recorded demos only)"
+            )
+        return self
 
     @pydantic.model_validator(mode="after")
     def _selector_needs_tasks(self):

@@ -32,7 +32,9 @@ class PoolTasks:
 class PoolData:
     """A pool's successful episodes, ready to sample (see the module docstring)."""
 
-    def __init__(self, store: TrajectoryStore, config: PolicyConfig):
+    def __init__(self, store: TrajectoryStore, config: PolicyConfig, normalizer: Normalizer | None = None):
+        """`normalizer`: statistics to apply instead of fitting the pool's (a fine-tuned policy keeps
+        those its weights were trained under)."""
         where = store.path
         self.config = config
         if len(store) == 0:
@@ -70,7 +72,7 @@ class PoolData:
             else:
                 raw[key] = x.astype(np.float32).reshape(len(rows), -1)
         lowdim = {k: v for k, v in raw.items() if v.dtype != np.uint8}
-        self.normalizer = Normalizer.fit(lowdim, action_norm=config.action_norm, obs_norm=config.obs_norm)
+        self.normalizer = normalizer or Normalizer.fit(lowdim, action_norm=config.action_norm, obs_norm=config.obs_norm)
         self.arrays = {k: (self.normalizer.normalize(k, v) if v.dtype != np.uint8 else v) for k, v in raw.items()}
         self.lowdim_dims = {k: int(v.shape[1]) for k, v in lowdim.items() if k != "action"}
         self.n_steps = len(rows)
@@ -136,7 +138,6 @@ class PoolData:
     def sample(self, batch_size: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
         """One batch: obs key -> (B, history, ...), 'action' (B, history, chunk, 7), 'mask' (B, history,
         chunk) bool, 'task' (B,) task rows."""
-        cfg = self.config
         u = torch.rand(3, batch_size, generator=generator, dtype=torch.float64)
         n_tasks = len(self._task_count)
         task = (u[0] * n_tasks).long().clamp_(max=n_tasks - 1)
@@ -144,7 +145,19 @@ class PoolData:
         episode = self._task_episodes[self._task_first[task] + (u[1] * count).long().clamp_(max=count - 1)]
         n_win = self._windows[episode]
         start = (u[2] * n_win).long().clamp_(max=n_win - 1).numpy()
-        episode = episode.numpy()
+        return self._windows_at(episode.numpy(), start)
+
+    def every_window(self, batch_size: int = 512):
+        """Batches (as `sample` makes them) of every window of every episode, in episode order: a
+        deterministic pass over the whole pool (M_aug's action distance, `seil_core.ema`)."""
+        windows = self.lengths - self.config.history + 1
+        episode = np.repeat(np.arange(self.n_episodes), windows)
+        start = np.concatenate([np.arange(w) for w in windows])
+        for lo in range(0, len(episode), batch_size):
+            yield self._windows_at(episode[lo : lo + batch_size], start[lo : lo + batch_size])
+
+    def _windows_at(self, episode: np.ndarray, start: np.ndarray) -> dict[str, torch.Tensor]:
+        cfg = self.config
         base, length = self.starts[episode], self.lengths[episode]
         frames = start[:, None] + np.arange(cfg.history)  # (B, h) steps within the episode
         obs_idx = base[:, None] + frames

@@ -9,29 +9,49 @@ augmentation: the EMA copy is a second, smoother policy that rolls out beside th
 diversifies the recorded demonstrations). No gradient flows through it and no extra backward pass
 is run; buffers (e.g. the spatial-softmax grids) are copied, not averaged.
 
-Warm-up (on by default, as timm's and diffusion_policy's EMAs do): update n uses
-min(tau, (1 + n) / (10 + n)), which is the paper's tau from update 8990 on. Without it the EMA keeps
-tau^n of the random initial weights: 0.999^2000 = 13.5% after a 2000-step CPU round, and such an
-EMA scored 0% where its base model scored 34% (configs/demo.yaml, round 0). `warmup=False` is the
-paper's formula from the first step.
+Warm-up, three ways (`warmup`):
+
+- 'none', the paper's formula from the first step: the EMA keeps tau^n of the random initial
+  weights after n updates (0.999^2000 = 13.5% after a 2000-step CPU round; such an EMA scored 0%
+  where its base model scored 34%, configs/demo.yaml, round 0). Harmless after BAKU's 600k steps.
+- 'timm' (timm's and diffusion_policy's): update n uses min(tau, (1 + n) / (10 + n)), tau from
+  update 8990 on; before that the EMA averages about the last n/9 steps. Under a cosine lr that
+  decays to 0 that is the tail where the weights no longer move: after 3000 steps the EMA acted
+  like the base model (bench/ema_settings.py).
+- 'debias' (Adam's bias correction): the average of the iterates with weights tau^(n-i),
+  normalised over the updates so far, i.e. update n uses tau (1 - tau^(n-1)) / (1 - tau^n). No
+  share of the initial weights and the horizon 1/(1 - tau) from the start.
 """
 
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
+
+WARMUPS = ("none", "timm", "debias")
+
+
+def warmup_mode(value: str | bool) -> str:
+    """The warm-up named by `value`; a bool is how checkpoints before 'debias' wrote it (True: 'timm')."""
+    if isinstance(value, bool):
+        return "timm" if value else "none"
+    if value not in WARMUPS:
+        raise ValueError(f"EMA warm-up must be one of {', '.join(WARMUPS)}, got {value!r}")
+    return value
 
 
 class EMA:
     """A frozen copy of `model` tracking its parameters as an exponential moving average."""
 
-    def __init__(self, model: nn.Module, tau: float = 0.999, warmup: bool = True):
+    def __init__(self, model: nn.Module, tau: float = 0.999, warmup: str | bool = "timm"):
         if not 0 <= tau < 1:
             raise ValueError(f"EMA tau must be in [0, 1), got {tau}")
         self.tau = float(tau)
-        self.warmup = bool(warmup)
+        self.warmup = warmup_mode(warmup)
         self.updates = 0
         self.model = copy.deepcopy(model).eval()
         for p in self.model.parameters():
@@ -49,15 +69,55 @@ class EMA:
 
     def decay(self) -> float:
         """The decay of the latest update (tau once warm-up is over)."""
-        if not self.warmup:
+        n = self.updates
+        if self.warmup == "none":
             return self.tau
-        return min(self.tau, (1 + self.updates) / (10 + self.updates))
+        if self.warmup == "timm":
+            return min(self.tau, (1 + n) / (10 + n))
+        return self.tau * (1 - self.tau ** (n - 1)) / (1 - self.tau**n) if n > 0 else 0.0
 
     def state_dict(self) -> dict:
         return {"tau": self.tau, "warmup": self.warmup, "updates": self.updates, "model": self.model.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         self.tau = float(state["tau"])
-        self.warmup = bool(state.get("warmup", False))  # checkpoints from before warm-up existed
+        self.warmup = warmup_mode(state.get("warmup", False))  # checkpoints from before warm-up existed
         self.updates = int(state.get("updates", 0))
         self.model.load_state_dict(state["model"])
+
+
+@torch.no_grad()
+def action_distance(base: nn.Module, ema: nn.Module, data) -> float:
+    """How far apart M_aug's two models act: the mean Euclidean distance between the base and EMA
+    models' predicted 7-D actions, in the pool's raw action units, over every window of the pool
+    (`data`, a seil_core.dataset.PoolData) and every real (unpadded) step of each predicted chunk."""
+    was = base.training, ema.training
+    base.eval()
+    ema.eval()
+    total, count = 0.0, 0
+    scale = torch.from_numpy(data.normalizer.scale.get("action", np.ones(1, np.float32)))
+    try:
+        for batch in data.every_window():
+            obs = {k: batch[k] for k in base.config.obs_keys}
+            diff = (base(obs, batch["task"]) - ema(obs, batch["task"])) * scale  # raw units: the shift cancels
+            mask = batch["mask"]
+            total += float(diff.norm(dim=-1)[mask].sum())
+            count += int(mask.sum())
+    finally:
+        base.train(was[0])
+        ema.train(was[1])
+    return total / max(count, 1)
+
+
+def checkpoint_action_distance(checkpoint: str | Path, pool: str | Path) -> float:
+    """`action_distance` of a training checkpoint's base and EMA weights on the pool at `pool`,
+    under the checkpoint's own normalisation."""
+    from seil_core.dataset import PoolData
+    from seil_core.normalize import Normalizer
+    from seil_core.policy import build_model, checkpoint_config, read_checkpoint
+    from seil_core.store import open_finished
+
+    ckpt = read_checkpoint(checkpoint)
+    config = checkpoint_config(ckpt, checkpoint)
+    data = PoolData(open_finished(pool), config, Normalizer.from_state_dict(ckpt["normalizer"]))
+    return action_distance(build_model(ckpt, checkpoint), build_model(ckpt, checkpoint, ema=True), data)

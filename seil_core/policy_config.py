@@ -32,6 +32,7 @@ from typing import Any, Literal
 import pydantic
 
 PRESETS = ("paper", "cpu")
+CPU_EMA_DECAY = 0.999  # the cpu preset's tau, with the 'debias' warm-up (module docstring)
 IMAGE_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
 PROPRIO_KEYS = ("joint_states", "gripper_states")
 STATE_KEYS = ("ee_states", "object_states")
@@ -75,7 +76,7 @@ class PolicyConfig(pydantic.BaseModel):
     lr_schedule: Literal["constant", "cosine"] = "constant"  # 'cosine': lr * (1 + cos(pi * step / steps)) / 2
     weight_decay: float = 1e-4  # AdamW weight decay (BAKU: 1e-4)
     ema_decay: float = 0.999  # M_aug decay: theta_ema = tau * theta_ema + (1 - tau) * theta per step (SEIL: 0.999)
-    ema_warmup: bool = True  # decay min(tau, (1+n)/(10+n)) at update n (timm/diffusion_policy); false: tau from step 1
+    ema_warmup: Literal["none", "timm", "debias"] = "none"  # seil_core/ema.py; none: tau from step 1 (SEIL)
     steps: int = 600_000  # optimizer steps (BAKU on LIBERO: ~600k on a GPU)
     checkpoint_every: int = 25_000  # steps between periodic checkpoint-<step>.pt files (BAKU: save_every 25000)
     log_every: int = 50  # steps between progress-bar loss updates
@@ -147,6 +148,12 @@ class PolicyConfig(pydantic.BaseModel):
             raise ValueError(f"ema_decay must be in [0, 1), got {v}")
         return v
 
+    @pydantic.field_validator("ema_warmup", mode="before")
+    @classmethod
+    def _warmup_of_old_checkpoints(cls, v: Any) -> Any:
+        # checkpoints before 'debias' wrote a bool: True was timm's warm-up
+        return ("timm" if v else "none") if isinstance(v, bool) else v
+
     @pydantic.field_validator("head_layers")
     @classmethod
     def _head_layers(cls, v: int) -> int:
@@ -215,5 +222,7 @@ _PRESETS: dict[str, dict[str, Any]] = {
         lr_schedule="cosine",
         steps=3000,
         checkpoint_every=1000,
+        ema_decay=CPU_EMA_DECAY,
+        ema_warmup="debias",
     ),
 }

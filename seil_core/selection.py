@@ -15,7 +15,7 @@ Ties in confidence are broken by episode index, so every scheme is deterministic
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -110,18 +110,31 @@ def choose(
 
 
 def select(
-    scored_path: str | Path, out_path: str | Path, k: int = DEFAULT_K, scheme: str = DEFAULT_SCHEME, seed: int = 0
+    scored_path: str | Path,
+    out_path: str | Path,
+    k: int = DEFAULT_K,
+    scheme: str = DEFAULT_SCHEME,
+    seed: int = 0,
+    labels: Sequence[dict] | None = None,
 ) -> TrajectoryStore:
     """The selected episodes of the scored store, task by task in the scheme's order, as a new store.
-    Each keeps its metadata; `extra["selection"]` records {scheme, k, seed, rank}."""
+    Each keeps its metadata; `extra["selection"]` records {scheme, k, seed, rank}. `labels`: one dict
+    per episode of the scored store, added to the `extra` of those selected (e.g. their Fig. 4
+    category)."""
     check(scheme, k)
     src = open_finished(scored_path)
+    if labels is not None and len(labels) != len(src):
+        raise SelectionError(f"{scored_path}: {len(labels)} labels for its {len(src)} episodes; give one per episode")
     chosen = choose(src, k, scheme, seed)
     metas = src.metas()
     indices = [i for task in sorted(chosen) for i in chosen[task]]
     ranks = [r for task in sorted(chosen) for r in range(len(chosen[task]))]
     extra = [
-        {**metas[i].extra, "selection": {"scheme": scheme, "k": k, "seed": seed, "rank": r}}
+        {
+            **metas[i].extra,
+            **(labels[i] if labels is not None else {}),
+            "selection": {"scheme": scheme, "k": k, "seed": seed, "rank": r},
+        }
         for i, r in zip(indices, ranks)
     ]
     return write_subset(src, indices, out_path, extra=extra)

@@ -109,6 +109,11 @@ class ResNet18(nn.Module):
     def load_torchvision(self, path: Path) -> None:
         """Load a torchvision resnet18 state_dict (a plain dict, or under 'state_dict'/'model');
         `fc.*` is dropped and a 'module.' prefix (DataParallel) stripped."""
+        if not Path(path).is_file():
+            raise SelectorError(
+                f"{path}: no such file (pretrained ResNet-18 weights, selector.pretrained_path); nothing is "
+                "downloaded: give a torchvision resnet18 state_dict you have, or null to train from scratch"
+            )
         try:
             sd = torch.load(path, map_location="cpu", weights_only=True)
         except (OSError, RuntimeError, ValueError) as e:
@@ -446,7 +451,8 @@ def load_selector(selector_dir: str | Path) -> Selector:
 
 def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | Path) -> TrajectoryStore:
     """A copy of the rollouts store at `out_path` with every episode's `confidence` set to the
-    selector's probability of the episode's own task. Refuses tasks the selector does not know."""
+    selector's probability of the episode's own task and `extra["selector_task"]` to the task it
+    finds most probable (its classification). Refuses tasks the selector does not know."""
     sel = load_selector(selector_dir)
     rollouts = open_finished(rollouts_path)
     indices = list(range(len(rollouts)))
@@ -457,10 +463,13 @@ def score(selector_dir: str | Path, rollouts_path: str | Path, out_path: str | P
         )
     trajs = _read(rollouts, indices, sel.config.variant == "image")
     own = _labels(trajs.task_names, sel.task_names, f"{rollouts_path} (scored with {selector_dir})")
-    confidence = sel.probabilities(trajs)[np.arange(len(indices)), own] if indices else np.zeros(0)
+    probs = sel.probabilities(trajs)
+    confidence = probs[np.arange(len(indices)), own] if indices else np.zeros(0)
     if not np.isfinite(confidence).all():
         raise SelectorError(f"{rollouts_path}: the selector produced non-finite confidences")
-    return write_subset(rollouts, indices, out_path, confidence=[float(c) for c in confidence])
+    metas = rollouts.metas()
+    extra = [{**m.extra, "selector_task": sel.task_names[int(c)]} for m, c in zip(metas, probs.argmax(-1))]
+    return write_subset(rollouts, indices, out_path, confidence=[float(c) for c in confidence], extra=extra)
 
 
 def accuracy(selector_dir: str | Path, store_path: str | Path) -> float:

@@ -31,18 +31,23 @@ import torch
 from seil_core.dataset import PoolData
 from seil_core.ema import EMA
 from seil_core.language import embed_instructions, minilm_available
+from seil_core.normalize import Normalizer
 from seil_core.policy import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
     BakuPolicy,
     PolicyError,
+    build_model,
     checkpoint_config,
     read_checkpoint,
 )
-from seil_core.policy_config import PolicyConfig
+from seil_core.policy_config import TRAINING_FIELDS, PolicyConfig
 from seil_core.store import StoreDamage, StoreError, TrajectoryStore, atomic_output, open_finished
 
 LATEST = "checkpoint-latest.pt"
+# PolicyConfig fields a fine-tuned run may change from the checkpoint it starts from (how it trains,
+# not what the network is)
+FINETUNE_FREE = TRAINING_FIELDS | {"loss", "batch_size", "lr", "lr_schedule", "weight_decay", "ema_decay", "ema_warmup"}
 
 
 def checkpoint_name(step: int) -> str:
@@ -167,6 +172,7 @@ def train(
     progress: bool | Callable[[int, int, float | None], None] = True,
     overrides: dict[str, Any] | None = None,
     threads: int | None = 1,
+    init_from: str | Path | None = None,
 ) -> Path:
     """Train the policy on the pool at `pool_path`; returns the final checkpoint in `out_dir`.
 
@@ -178,7 +184,11 @@ def train(
     every `log_every` steps and at the last (loss: the mean since the previous call); False, nothing.
     `threads`: torch intra-op threads while training (restored after); 1 by default because on the
     shared 2-core machine two threads under load were 20x slower a step (spin-waiting on a busy
-    core), None keeps torch's setting (use it on a machine of your own)."""
+    core), None keeps torch's setting (use it on a machine of your own).
+    `init_from`: a checkpoint to fine-tune (SEIL's `policy.retrain: finetune`): its base and EMA
+    weights start the run and its normalisation statistics and task embeddings are kept (its
+    actions and observations were scaled by them); the optimizer and the lr schedule start afresh.
+    Its architecture and tasks must be this run's."""
     before = torch.get_num_threads()
     if threads is not None:
         torch.set_num_threads(threads)
@@ -192,12 +202,21 @@ def train(
             resume=resume,
             progress=progress,
             overrides=overrides,
+            init_from=init_from,
         )
     finally:
         torch.set_num_threads(before)
 
 
-def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrides) -> Path:
+def _init_record(init: dict | None, path: str | Path | None) -> dict | None:
+    """What a fine-tuned checkpoint records of the one it started from (compared on resume: the path
+    may move, the weights may not)."""
+    if init is None:
+        return None
+    return {"checkpoint": str(path), "step": int(init["step"]), "seed": int(init["seed"]), "pool": init["pool"]}
+
+
+def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrides, init_from) -> Path:
     fields = dict(overrides or {})
     if steps is not None:
         fields["steps"] = steps
@@ -216,6 +235,9 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
         raise PolicyError(str(e)) from None
     pool_id = _pool_identity(store)
 
+    init = read_checkpoint(init_from) if init_from is not None else None
+    if init is not None:
+        config = _resolve_lang(config, checkpoint_config(init, init_from))
     previous = None
     latest = out / LATEST
     if latest.exists():
@@ -247,10 +269,18 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
                 f"{latest}: was trained with seed {previous['seed']}, this run asks for {seed}; "
                 "resume with the same seed or pass another out_dir"
             )
+        elif _config_diff(
+            *(dict(r or {}, checkpoint=None) for r in (previous.get("init_from"), _init_record(init, init_from)))
+        ):
+            raise PolicyError(
+                f"{latest}: started from {previous.get('init_from') or 'scratch'}, this run from "
+                f"{_init_record(init, init_from) or 'scratch'}; pass another out_dir"
+            )
     config = _resolve_lang(config, None)
 
+    kept = Normalizer.from_state_dict(init["normalizer"]) if init is not None else None
     try:
-        data = PoolData(store, config)  # every byte checked against the pool's manifest as it is read
+        data = PoolData(store, config, kept)  # every byte checked against the pool's manifest as it is read
     except StoreDamage:
         raise
     except StoreError as e:
@@ -263,9 +293,10 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
         )
     embeddings = None
     if config.lang_encoder == "minilm":
+        known = previous if previous is not None else init
         embeddings = (
-            previous["tasks"]["embeddings"]
-            if previous is not None
+            known["tasks"]["embeddings"]
+            if known is not None
             else torch.from_numpy(embed_instructions(data.tasks.instructions))
         )
     torch.manual_seed(seed)
@@ -276,6 +307,23 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
     np.random.seed(seed)
     random.seed(seed)
     step, losses = 0, []
+    if init is not None and init["tasks"]["names"] != data.tasks.names:
+        raise PolicyError(
+            f"{init_from}: trained on tasks {init['tasks']['names']}, the pool holds {data.tasks.names}; "
+            "a fine-tuned policy keeps its task table"
+        )
+    if init is not None and previous is None:
+        mine, theirs = (
+            {k: v for k, v in c.model_dump().items() if k not in FINETUNE_FREE}
+            for c in (config, checkpoint_config(init, init_from))
+        )
+        diff = _config_diff(theirs, mine)
+        if not diff and init["lowdim_dims"] != data.lowdim_dims:
+            diff = f"observation sizes: checkpoint {init['lowdim_dims']}, this pool {data.lowdim_dims}"
+        if diff:
+            raise PolicyError(f"{init_from}: another architecture than this run's ({diff}); cannot fine-tune it")
+        model.load_state_dict(build_model(init, init_from).state_dict())
+        ema.model.load_state_dict(build_model(init, init_from, ema=True).state_dict())
     if previous is not None:
         if previous["tasks"]["names"] != data.tasks.names:
             raise PolicyError(
@@ -319,6 +367,7 @@ def _train(pool_path, out_dir, *, preset, steps, seed, resume, progress, overrid
             "lowdim_dims": data.lowdim_dims,
             "pool": pool_id,
             "pool_path": str(store.path),
+            "init_from": _init_record(init, init_from),
             "timing": {"steps": step - first_step, "data_s": data_s, "total_s": total_s},
         }
 

@@ -72,6 +72,17 @@ def test_shipped_configs_use_the_sections():
         ("rolouts_per_model: 10", "rolouts_per_model"),
         ("tasks: [2]", "selector.enabled"),
         ("eval: 3", "eval"),
+        ("rollout: {mix: p1p2p5}", "rollout.mix"),
+        ("rollout: {mix: base-default-ema-eaug, maug: false}", "rollout.maug"),
+        ("rollout: {mix: all, eaug: false}", "rollout.eaug"),
+        ("policy: {retrain: warm}", "policy.retrain"),
+        ("policy: {steps_per_episode: 0}", "policy.steps_per_episode"),
+        ("policy: {max_train_steps: 5000}", "policy.steps_per_episode"),
+        ("policy: {train_steps: 3000, steps_per_episode: 10, max_train_steps: 100}", "policy.max_train_steps"),
+        ("policy: {ema_decay: 1.0}", "policy.ema_decay"),
+        ("policy: {ema_warmup: sometimes}", "policy.ema_warmup"),
+        ("selector: {holdout_per_task: 1}", "selector.holdout_per_task"),
+        ("selector: {variant: sequence, pretrained_path: /x/resnet18.pth}", "selector.pretrained_path"),
     ],
 )
 def test_bad_values_name_the_field(tmp_path, text, field):
@@ -137,6 +148,15 @@ def test_stage_keys_take_their_sections():
         "workers": 4,
         "horizon": 100,
         "sim": "exact",
+        "policy.steps_per_episode": 100,
+        "policy.max_train_steps": 9000,
+        "policy.retrain": "finetune",
+        "policy.ema_decay": 0.99,
+        "policy.ema_warmup": "timm",
+        "rollout.mix": "all",
+        "rollout.eaug_first_round": False,
+        "selector.holdout_per_task": 1,
+        "selector.pretrained_path": "/weights/resnet18.pth",
     }
     users = {
         "demos.shots": {"expert-demos"},
@@ -151,6 +171,16 @@ def test_stage_keys_take_their_sections():
         "workers": set(),
         "horizon": {"record", "evaluate"},
         "sim": {"expert-demos", "record", "evaluate"},
+        "policy.steps_per_episode": {"train-policy"},
+        "policy.max_train_steps": {"train-policy"},
+        # the mix, the E_aug schedule and fine-tuning pick stages, their `scenes` and inputs (in their keys)
+        "policy.retrain": set(),
+        "policy.ema_decay": {"train-policy"},
+        "policy.ema_warmup": {"train-policy"},
+        "rollout.mix": set(),
+        "rollout.eaug_first_round": set(),
+        "selector.holdout_per_task": {"train-selector"},
+        "selector.pretrained_path": {"train-selector"},
     }
     for dotted, value in changes.items():
         if "." in dotted:
@@ -203,3 +233,67 @@ def test_extends_and_errors(tmp_path):
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="mapping"):
         RunConfig.from_yaml(tmp_path / "list.yaml")
+
+
+def _rollout(**fields):
+    from seil_core.config import RolloutSection
+
+    return RolloutSection(**fields)
+
+
+def test_the_mix_chooses_the_model_per_scene():
+    """Which model rolls out on which scenes, per mix and round (the paper's Fig. 4 / Table II)."""
+    today = _rollout()
+    assert today.plan(0) == today.plan(3) == (("base", "eaug"), ("ema", "eaug"))
+    assert _rollout(maug=False).plan(0) == (("base", "eaug"),)
+    assert _rollout(eaug=False).plan(1) == (("base", "default"), ("ema", "default"))
+    paper = _rollout(mix="base-default-ema-eaug")
+    assert paper.plan(0) == paper.plan(2) == (("base", "default"), ("ema", "eaug"))
+    every = _rollout(mix="all")
+    assert every.plan(1) == (("base", "default"), ("ema", "default"), ("ema", "eaug"))
+    # no E_aug in the first harvest (round 0's rollouts, which train round 1), E_aug from then on
+    late = _rollout(eaug_first_round=False)
+    assert late.plan(0) == (("base", "default"), ("ema", "default"))
+    assert late.plan(1) == (("base", "eaug"), ("ema", "eaug"))
+    assert _rollout(mix="base-default-ema-eaug", eaug_first_round=False).plan(0) == (
+        ("base", "default"),
+        ("ema", "default"),
+    )
+    assert _rollout(mix="all", eaug_first_round=False).plan(0) == (("base", "default"), ("ema", "default"))
+
+
+def test_training_steps_fixed_or_scaled_with_the_pool():
+    from seil_core.config import PolicySection
+
+    assert PolicySection().steps_for(40) is None  # the preset's
+    assert PolicySection(train_steps=500).steps_for(40) == 500
+    scaled = PolicySection(train_steps=1000, steps_per_episode=100, max_train_steps=5000)
+    assert [scaled.steps_for(n) for n in (4, 10, 20, 60, 500)] == [1000, 1000, 2000, 5000, 5000]
+    # the preset's steps are the floor when train_steps is null (cpu: 3000), no cap without max_train_steps
+    assert PolicySection(steps_per_episode=100).steps_for(10) == 3000
+    assert PolicySection(steps_per_episode=100).steps_for(100) == 10_000
+
+
+def test_policy_overrides_leave_the_preset_alone_unless_given():
+    from seil_core.config import PolicySection
+    from seil_core.policy_config import PolicyConfig
+
+    assert PolicySection().overrides() == {}
+    assert PolicySection(ema_decay=0.99, ema_warmup="timm").overrides() == {"ema_decay": 0.99, "ema_warmup": "timm"}
+    # the paper preset keeps the paper's EMA exactly; the cpu preset's differs from the base model
+    paper, cpu = PolicyConfig.preset("paper"), PolicyConfig.preset("cpu")
+    assert (paper.ema_decay, paper.ema_warmup) == (0.999, "none")
+    assert cpu.ema_warmup == "debias"
+    # checkpoints written before the modes stored a bool
+    assert PolicyConfig.preset("cpu", ema_warmup=True).ema_warmup == "timm"
+    assert PolicyConfig.preset("cpu", ema_warmup=False).ema_warmup == "none"
+
+
+def test_old_configs_load_with_the_new_fields_at_their_defaults(tmp_path):
+    p = tmp_path / "old.yaml"
+    p.write_text("policy: {preset: cpu, train_steps: 2000, ema_decay: 0.999}\nrollout: {per_model: 4}\n")
+    cfg = RunConfig.from_yaml(p)
+    assert (cfg.policy.retrain, cfg.policy.steps_per_episode, cfg.policy.steps_for(99)) == ("scratch", None, 2000)
+    assert cfg.policy.overrides() == {"ema_decay": 0.999}
+    assert (cfg.rollout.mix, cfg.rollout.eaug_first_round) == ("same", True)
+    assert (cfg.selector.holdout_per_task, cfg.selector.pretrained_path) == (0, None)

@@ -16,7 +16,30 @@ from .orderings import NOT_CHECKED, orderings
 from .plots import plot_name, write_plots
 from .runs import Run, Sweep, load, shown_path
 from .summary import LAST, METHODS, MODEL_TITLES, MODELS, VIEW_TITLES, VIEWS, stage_rows
-from .tables import CSV_COLUMNS, Stat, _pct, _unique, by_round, groups, settings, stage_stats, stat, table1, table1_row
+from .tables import (
+    CSV_COLUMNS,
+    HARVEST_COLUMNS,
+    Stat,
+    _pct,
+    _unique,
+    by_round,
+    groups,
+    harvest_cells,
+    settings,
+    stage_stats,
+    stat,
+    table1,
+    table1_row,
+)
+
+HARVEST_NOTE = (
+    "Beside the rates, over the seeds: the policy's training steps; the mean distance between the EMA and base "
+    "models' predicted actions on the pool (raw action units); the rollout start states both models rolled out "
+    "where exactly one succeeded (the scenes compared, base/EMA); the round's recorded successes per Fig. 4 "
+    "category (P1 base only, P2/P3 both by base/EMA, P4 EMA only, on default scenes; P5 EMA under E_aug), or per "
+    "rollout set where the mix defines none; the selector's task accuracy on those successes, which it never "
+    "trained on; the pool after merging (per seed)."
+)
 
 
 def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -168,14 +191,26 @@ def per_round_markdown(sweep: Sweep) -> list[str]:
         views = _unique(v for _, v, _ in cells)
         seeds = ", ".join(str(r.seed) for r in finished)
         lines += [f"### {suite}, {shots}-shot, row `{row}` (seed{'s' if len(finished) > 1 else ''} {seeds})", ""]
+        harvest = harvest_cells(runs)  # columns only where runs recorded them: older reports stay as they were
+        extra = list(HARVEST_COLUMNS) if harvest else []
         lines += _md_table(
-            ["round", *(f"SR {m} ({v})" if v != "official" else f"SR {m}" for v in views for m in ("base", "EMA"))],
             [
-                [str(k), *(cells[k, v, m].cell() for v in views for m in MODELS)]
+                "round",
+                *(f"SR {m} ({v})" if v != "official" else f"SR {m}" for v in views for m in ("base", "EMA")),
+                *extra,
+            ],
+            [
+                [
+                    str(k),
+                    *(cells[k, v, m].cell() for v in views for m in MODELS),
+                    *((harvest or {}).get(k, dict.fromkeys(extra, "-"))[c] for c in extra),
+                ]
                 for k in _unique(k for k, _, _ in cells)
                 if k != LAST
             ],
         )
+        if harvest:
+            lines += [HARVEST_NOTE, ""]
         lines += [f"![{suite} {shots}-shot {row}]({plot_name(suite, shots, row)})", ""]
     return lines
 

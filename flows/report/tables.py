@@ -212,3 +212,66 @@ def settings(sweep: Sweep) -> dict[tuple[str, int], dict[str, list[Run]]]:
     for (suite, shots, row), runs in groups(sweep).items():
         out.setdefault((suite, shots), {})[row] = runs
     return out
+
+
+HARVEST_COLUMNS = (
+    "train steps",
+    "EMA-base action dist.",
+    "M_aug exactly one (%)",
+    "successes",
+    "selector acc. (%)",
+    "pool",
+)
+
+
+def harvest_cells(runs: list[Run]) -> dict[int, dict[str, str]] | None:
+    """Per round, over the runs' seeds, what the loop did beside the success rates (HARVEST_COLUMNS):
+    training steps and the EMA's mean action distance to the base model on the pool (mean over
+    seeds), the rollout start states where exactly one of base/EMA succeeded, successes per Fig. 4
+    category where the mix defines them (else per rollout set), the selector's accuracy on the
+    recorded successes (pooled over seeds), and the pool after merging. None: no run recorded them
+    (summaries before these fields)."""
+    records = [rec for r in runs if r.summary is not None for rec in r.summary["rounds"]]
+    if not any("training" in rec or rec.get("harvest") for rec in records):
+        return None
+    out: dict[int, dict[str, str]] = {}
+    for k in sorted({rec["round"] for rec in records}):
+        at = [rec for rec in records if rec["round"] == k]
+        training = [rec["training"] for rec in at if rec.get("training")]
+        harvests = [rec["harvest"] for rec in at if rec.get("harvest")]
+        cells = dict.fromkeys(HARVEST_COLUMNS, "-")
+        steps = [t["steps"] for t in training if "steps" in t]
+        if steps:
+            cells["train steps"] = "/".join(str(x) for x in _unique(steps))
+        dist = [t["ema_action_distance"] for t in training if t.get("ema_action_distance") is not None]
+        if dist:
+            cells["EMA-base action dist."] = f"{statistics.fmean(dist):.4f}"
+        pairs = [h["disagreement"] for h in harvests if h.get("disagreement")]
+        if pairs and sum(p["pairs"] for p in pairs):
+            one, n = sum(p["exactly_one"] for p in pairs), sum(p["pairs"] for p in pairs)
+            scenes = "/".join(_unique(p["scenes"] for p in pairs))
+            cells["M_aug exactly one (%)"] = f"{100 * one / n:.1f} ({one}/{n}, {scenes})"
+        if harvests:
+            cats: dict[str, int] = {}
+            sets: dict[str, int] = {}
+            for h in harvests:
+                for c, v in h.get("categories", {}).items():
+                    cats[c] = cats.get(c, 0) + v
+                for name, v in h.get("sets", {}).items():
+                    sets[name] = sets.get(name, 0) + v["successes"]
+            cells["successes"] = (
+                ", ".join(
+                    [f"{c} {v}" for c, v in sorted(cats.items())]
+                    + [f"{name} {v}" for name, v in sorted(sets.items()) if not cats]
+                )
+                or "0"
+            )
+            acc = [h["selector_accuracy"] for h in harvests if h.get("selector_accuracy")]
+            if acc:
+                right, n = sum(a["correct"] for a in acc), sum(a["episodes"] for a in acc)
+                cells["selector acc. (%)"] = f"{100 * right / n:.1f} ({right}/{n})"
+            pools = [h["pool"] for h in harvests if h.get("pool") is not None]
+            if pools:
+                cells["pool"] = "/".join(str(x) for x in pools)
+        out[k] = cells
+    return out
