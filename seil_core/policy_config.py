@@ -20,6 +20,23 @@ Two presets share one code path (`PolicyConfig.preset(name)`):
   (libero_object 2 shots, seed 1, round 1 retrained on the same pool, 50 official episodes: constant
   44 %, cosine 66-68 %; `bench/lr_schedule.py`). BAKU's 600k steps at 1e-4 (``paper``) stay constant.
 
+M_aug's EMA: ``paper`` is SEIL's (tau 0.999 from the first step, ``ema_warmup="none"``). ``cpu`` keeps
+tau 0.999 with the 'debias' warm-up (seil_core/ema.py): an average of about the last 1000 of 3000
+steps, where the cosine lr is still up to a quarter of its peak. Measured (`bench/ema_settings.py`,
+libero_object tasks 0-3, 2 scripted demos each, 3000 steps, seed 0; the mean distance between the
+EMA's and the base model's predicted actions on the pool, and the pool L1; for scale, the base
+models of seeds 0 and 1 are 0.0325 apart at L1 0.0213 each):
+
+    EMA                         distance to base   pool L1 (base 0.0213)
+    0.999, timm warm-up (was)   0.0024             0.0215   the base model again
+    0.999, none (the paper's)   0.0476             0.0315   5% of the random initial weights left
+    0.999, debias (cpu)         0.0172             0.0235
+    0.9993, debias              0.0252             0.0249
+    0.998, debias               0.0054             0.0219
+
+The horizon 1/(1 - tau) is in steps: a round trained for many more steps (policy.steps_per_episode)
+needs a tau closer to 1 for the same share of the run (policy.ema_decay).
+
 Training-only fields (`TRAINING_FIELDS`) may differ between a checkpoint and a resumed run where
 they do not change the result of a step (`steps`, `checkpoint_every`, `log_every`; `steps` only at a
 constant lr: a cosine schedule's lr at every step depends on it); every other field must match exactly.
@@ -32,7 +49,7 @@ from typing import Any, Literal
 import pydantic
 
 PRESETS = ("paper", "cpu")
-CPU_EMA_DECAY = 0.999  # the cpu preset's tau, with the 'debias' warm-up (module docstring)
+CPU_EMA_DECAY = 0.999  # the cpu preset's tau, with the 'debias' warm-up (module docstring: measured)
 IMAGE_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
 PROPRIO_KEYS = ("joint_states", "gripper_states")
 STATE_KEYS = ("ee_states", "object_states")

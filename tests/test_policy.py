@@ -298,7 +298,7 @@ def test_ema_warmup_reaches_tau_and_forgets_the_initial_weights():
     assert ema.decay() == 0.999
     restored = EMA(model, tau=0.5, warmup=False)
     restored.load_state_dict(ema.state_dict())
-    assert (restored.tau, restored.warmup, restored.updates) == (0.999, True, 9001)
+    assert (restored.tau, restored.warmup, restored.updates) == (0.999, "timm", 9001)
 
 
 def test_normalizer():
@@ -360,3 +360,30 @@ def test_minilm_embeddings():
     np.testing.assert_allclose(np.linalg.norm(e, axis=1), 1, atol=1e-4)
     assert np.array_equal(e[0], e[2]) and not np.allclose(e[0], e[1])
     assert language._embed_one.cache_info().currsize >= 2
+
+
+def test_ema_debias_averages_the_iterates_without_the_initial_weights():
+    """'debias': after n updates the EMA is sum_i tau^(n-i) theta_i / sum_i tau^(n-i) (Adam's bias
+    correction), with no share of the weights it was copied from; 'none' keeps tau^n of them."""
+    torch.manual_seed(0)
+    model = nn.Linear(3, 2)
+    init = [p.detach().clone() for p in model.parameters()]
+    debiased, plain = EMA(model, tau=0.9, warmup="debias"), EMA(model, tau=0.9, warmup="none")
+    iterates = []
+    with torch.no_grad():
+        for i in range(5):
+            for p in model.parameters():
+                p.add_(float(i + 1))
+            iterates.append([p.detach().clone() for p in model.parameters()])
+            debiased.update(model)
+            plain.update(model)
+    assert debiased.decay() == pytest.approx(0.9 * (1 - 0.9**4) / (1 - 0.9**5))
+    w = torch.tensor([0.9 ** (4 - i) for i in range(5)])
+    for j, e in enumerate(debiased.model.parameters()):
+        expect = sum(w[i] * iterates[i][j] for i in range(5)) / w.sum()
+        torch.testing.assert_close(e, expect)
+    for j, e in enumerate(plain.model.parameters()):
+        expect = 0.9**5 * init[j] + sum(0.1 * 0.9 ** (4 - i) * iterates[i][j] for i in range(5))
+        torch.testing.assert_close(e, expect)
+    with pytest.raises(ValueError, match="warm-up must be one of none, timm, debias, got 'x'"):
+        EMA(model, warmup="x")

@@ -257,3 +257,52 @@ def test_language_encoder_resolution(tmp_path, state_pool, monkeypatch):
     with pytest.warns(UserWarning, match="learns one embedding per task"):
         ckpt = read_checkpoint(train(state_pool, tmp_path / "learned", steps=2, overrides=auto, progress=False))
     assert ckpt["config"]["lang_encoder"] == "learned"
+
+
+def test_finetune_starts_from_the_previous_weights_and_keeps_its_normalisation(state_pool, tmp_path):
+    """`init_from`: step 0 of the fine-tuned run is the previous checkpoint's base and EMA weights
+    (a 0-lr run ends exactly there); the normalisation is the previous one even on another pool."""
+    first = train(state_pool, tmp_path / "r0", steps=20, overrides=TINY, progress=False)
+    grown = make_pool(tmp_path / "grown.zarr", episodes=3, T=40)
+    frozen = {**CONSTANT, "lr": 1e-12, "weight_decay": 0.0, "ema_decay": 0.5, "ema_warmup": "none"}
+    tuned = train(grown, tmp_path / "r1", steps=10, overrides=frozen, progress=False, init_from=first)
+    a, b = read_checkpoint(first), read_checkpoint(tuned)
+    for key, t in a["model"].items():
+        torch.testing.assert_close(b["model"][key], t, rtol=0, atol=1e-6)
+    for key, t in a["ema"]["model"].items():
+        # the EMA moves toward the (unchanged) base weights from the previous EMA, never from scratch
+        torch.testing.assert_close(b["ema"]["model"][key], a["model"][key] + 0.5**10 * (t - a["model"][key]))
+    _assert_same_tensors(b["normalizer"], a["normalizer"])
+    assert b["init_from"]["step"] == 20 and b["init_from"]["pool"] == a["pool"]
+    # from scratch on the grown pool: other weights, the grown pool's own statistics
+    scratch = read_checkpoint(train(grown, tmp_path / "s1", steps=10, overrides=frozen, progress=False))
+    assert not torch.equal(scratch["model"]["head.0.weight"], a["model"]["head.0.weight"])
+    assert not torch.equal(scratch["normalizer"]["shift"]["action"], a["normalizer"]["shift"]["action"])
+    assert scratch["init_from"] is None
+
+
+def test_finetune_refuses_another_architecture_and_a_changed_start_on_resume(state_pool, tmp_path):
+    first = train(state_pool, tmp_path / "r0", steps=10, overrides=TINY, progress=False)
+    with pytest.raises(PolicyError, match="another architecture than this run's .*n_embd"):
+        train(state_pool, tmp_path / "r1", steps=10, overrides={**TINY, "n_embd": 64}, progress=False, init_from=first)
+    train(state_pool, tmp_path / "r1", steps=10, overrides=TINY, progress=False, init_from=first)
+    other = train(state_pool, tmp_path / "other", steps=20, overrides=TINY, progress=False)
+    with pytest.raises(PolicyError, match="started from"):
+        train(state_pool, tmp_path / "r1", steps=10, overrides=TINY, progress=False, init_from=other)
+
+
+def test_action_distance_of_base_and_ema(state_pool, tmp_path):
+    """0 for an EMA that is the base model; > 0 for one that lags; the pass covers every window."""
+    from seil_core.ema import checkpoint_action_distance
+
+    copy = {**TINY, "ema_decay": 0.0, "ema_warmup": "none"}  # tau 0: the EMA is the last iterate
+    same = train(state_pool, tmp_path / "same", steps=10, overrides=copy, progress=False)
+    assert checkpoint_action_distance(same, state_pool) == pytest.approx(0.0, abs=1e-6)
+    lag = {**TINY, "ema_decay": 0.99, "ema_warmup": "none"}
+    lagging = train(state_pool, tmp_path / "lag", steps=10, overrides=lag, progress=False)
+    assert checkpoint_action_distance(lagging, state_pool) > 1e-3
+    from seil_core.dataset import PoolData
+    from seil_core.store import open_finished
+
+    data = PoolData(open_finished(state_pool), PolicyConfig.preset("cpu", **TINY))
+    assert sum(len(b["task"]) for b in data.every_window(batch_size=7)) == int(sum(data.lengths))
