@@ -594,7 +594,8 @@ def harvest(recorded, selected) -> dict:
         cell["successes"] += m.success
 
     def count(labels) -> dict[str, int]:
-        return {c: n for c in CATEGORIES if (n := sum(label == c for label in labels))}
+        labels = list(labels)
+        return {c: n for c in CATEGORIES if (n := labels.count(c))}
 
     return {
         "sets": dict(sorted(sets.items())),

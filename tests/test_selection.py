@@ -109,6 +109,16 @@ def test_select_writes_the_chosen_episodes_deterministically(scored, tmp_path):
     assert metas[0].extra["selection"]["scheme"] == "ascending"
 
 
+def test_labels_follow_their_episodes_into_the_selection(scored, tmp_path):
+    """`labels` (one per scored episode, e.g. its Fig. 4 category) end up on the episodes selected."""
+    labels = [{"category": f"c{i}"} for i in range(len(scored))]
+    metas = select(scored.path, tmp_path / "a.zarr", k=3, scheme="descending", labels=labels).metas()
+    assert [m.extra["category"] for m in metas] == [f"c{m.provenance['episode']}" for m in metas]
+    assert "selection" in metas[0].extra and "j" in metas[0].extra
+    with pytest.raises(SelectionError, match=f"2 labels for its {len(scored)} episodes"):
+        select(scored.path, tmp_path / "b.zarr", labels=labels[:2])
+
+
 def test_errors(scored, tmp_path):
     with pytest.raises(SelectionError, match="unknown selection scheme 'best'.*ascending, descending, mixed, uniform"):
         select(scored.path, tmp_path / "x.zarr", scheme="best")

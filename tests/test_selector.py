@@ -74,6 +74,8 @@ def test_score_is_own_task_probability_and_padding_free(trained, tmp_path):
     alone = np.concatenate([sel.probabilities(_read(demos, [i], True)) for i in range(len(demos))])
     np.testing.assert_allclose(alone, probs, atol=1e-5)
     assert scored.metas()[0].provenance["fingerprint"] == demos.fingerprint
+    # its classification: the most probable task, which the round's selector accuracy counts
+    assert [m.extra["selector_task"] for m in scored.metas()] == [sel.task_names[c] for c in probs.argmax(1)]
 
 
 def test_sequence_variant_needs_no_frames(tmp_path):
@@ -210,3 +212,53 @@ def test_selector_learns_task_identity_from_scripted_demos(scripted_demos, tmp_p
     d = describe(train_selector(train.path, tmp_path / "sel", config, val_path=val.path))
     assert d["train_accuracy"] == 1.0
     assert d["val_accuracy"] >= 0.8, d["val_accuracy"]  # chance: 0.2 (5 tasks); P(>= 4 of 5 by chance) < 1%
+
+
+def test_held_out_accuracy_is_measured_on_demos_it_never_trained_on(tmp_path):
+    """The last demo of each task is held out, and made to act like the NEXT task: a selector that
+    trained on it would call it by its label, one that never saw it calls it the next task. So the
+    held-out accuracy is 0 while the training accuracy is 1."""
+    rng = np.random.default_rng(0)
+    store = TrajectoryStore.create(tmp_path / "demos.zarr")
+    for t in range(3):
+        for i in range(4):
+            a = rng.normal(0, 0.1, (12, 7)).astype(np.float32)
+            a[:, (t + 1) % 3 if i == 3 else t] += 2.0
+            meta = EpisodeMeta(task_index=t, task_name=f"task-{t}", instruction="", source="expert", success=True)
+            store.append(Episode(data={"action": a}, meta=meta))
+    store.finalize()
+    cfg = SelectorConfig(**{**FAST, "epochs": 30}, variant="sequence", holdout_per_task=1)
+    d = describe(train_selector(tmp_path / "demos.zarr", tmp_path / "sel", cfg))
+    assert d["demos"]["episodes"] == 9 and d["val_episodes"] == 3
+    assert d["train_accuracy"] == 1.0 and d["val_accuracy"] == 0.0
+
+
+def test_the_run_configs_selector_fields_reach_the_stage(tmp_path):
+    """selector.holdout_per_task and selector.pretrained_path of a run config: the train-selector
+    stage holds out the demos and reports its accuracy on them; a missing or misfit weights file is
+    an error naming the path, before anything trains."""
+    from types import SimpleNamespace
+
+    from flows.evolve import pretrained_digest
+    from flows.stages import selector_body
+    from seil_core.config import ConfigError, RunConfig
+
+    demos = _synthetic(tmp_path / "demos.zarr", 3)
+    cfg = RunConfig.model_validate(
+        {"demos": {"shots": 3}, "selector": {"variant": "sequence", "epochs": 2, "holdout_per_task": 1}}
+    )
+    info = selector_body(cfg, str(tmp_path / "sel"), SimpleNamespace(path=demos.path))
+    assert info["val_episodes"] == 3 and 0 <= info["val_accuracy"] <= 1
+    assert describe(tmp_path / "sel")["demos"]["episodes"] == 6
+
+    missing = tmp_path / "nowhere" / "resnet18.pth"
+    image = RunConfig.model_validate({"selector": {"epochs": 1, "pretrained_path": str(missing)}})
+    with pytest.raises(ConfigError, match=f"selector.pretrained_path: {missing}: no such file"):
+        pretrained_digest(image.selector.pretrained_path)
+    with pytest.raises(SelectorError, match=f"{missing}: no such file"):
+        selector_body(image, str(tmp_path / "sel2"), SimpleNamespace(path=demos.path))
+    torch.save({"conv1.weight": torch.zeros(3)}, tmp_path / "bad.pt")
+    misfit = RunConfig.model_validate({"selector": {"epochs": 1, "pretrained_path": str(tmp_path / "bad.pt")}})
+    with pytest.raises(SelectorError, match=f"{tmp_path / 'bad.pt'}: not a torchvision resnet18"):
+        selector_body(misfit, str(tmp_path / "sel3"), SimpleNamespace(path=demos.path))
+    assert len(pretrained_digest(str(tmp_path / "bad.pt"))) == 64 and pretrained_digest(None) is None
