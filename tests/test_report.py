@@ -649,3 +649,35 @@ def test_episode_records_from_the_stage_path_or_the_summary(sweep_dir: Path, tmp
     ema.unlink()
     path.write_text(json.dumps(summary))
     assert markdown(sweep_dir) == expected
+
+
+def test_per_round_table_shows_the_harvest_where_runs_recorded_it(tmp_path: Path):
+    """Runs that recorded their training and harvest (issue 19) get its columns in the per-round
+    table, pooled over seeds; older summaries keep the table as it was (test_sweep_report_tables)."""
+    folder = write_sweep(
+        tmp_path,
+        "h",
+        ["seil"],
+        {("seil", 1, s): ([(0.4, 0.4, None, None), (0.6, 0.5, None, None)], 0.1, None) for s in (0, 1)},
+    )
+    for seed, (dist, one, pairs, acc) in enumerate([(0.01, 3, 20, 8), (0.03, 1, 20, 6)]):
+        path = tmp_path / "runs" / run_name("seil", 1, seed) / "summary.json"
+        s = json.loads(path.read_text())
+        for r in s["rounds"]:
+            r["training"] = {"steps": 3000, "pool_episodes": 10, "finetuned": False, "ema_action_distance": dist}
+        s["rounds"][0]["harvest"] = {
+            "selected": 8,
+            "pool": 18 + seed,
+            "sets": {"base-default": {"episodes": 20, "successes": 9}, "ema-eaug": {"episodes": 20, "successes": 7}},
+            "categories": {"P5": 7 - seed},
+            "disagreement": {"scenes": "default/eaug", "pairs": pairs, "exactly_one": one, "fraction": one / pairs},
+            "selector_accuracy": {"correct": acc, "episodes": 10, "accuracy": acc / 10},
+        }
+        path.write_text(json.dumps(s))
+    md = section(markdown(folder), "### libero_object, 1-shot, row `seil`")
+    header = md.splitlines()[2]
+    assert "EMA-base action dist." in header and "M_aug exactly one (%)" in header
+    r0, r1 = table_row(md, "0"), table_row(md, "1")
+    assert r0[-6:] == ["3000", "0.0200", "10.0 (4/40, default/eaug)", "P5 13", "70.0 (14/20)", "18/19"]
+    assert r1[-6:] == ["3000", "0.0200", "-", "-", "-", "-"]  # the last round harvests nothing
+    assert "P1 base only" in md

@@ -306,3 +306,23 @@ def test_action_distance_of_base_and_ema(state_pool, tmp_path):
 
     data = PoolData(open_finished(state_pool), PolicyConfig.preset("cpu", **TINY))
     assert sum(len(b["task"]) for b in data.every_window(batch_size=7)) == int(sum(data.lengths))
+
+
+def test_train_stage_scales_steps_with_the_pool_and_fine_tunes(state_pool, tmp_path):
+    """The train-policy stage body: policy.steps_per_episode x pool episodes, capped; with a
+    previous round's policy it fine-tunes from it; it reports the steps and M_aug's distance."""
+    from types import SimpleNamespace
+
+    from flows.stages import train_body
+    from seil_core.config import RunConfig
+
+    pool = SimpleNamespace(path=state_pool)  # 2 tasks x 2 episodes
+    scaled = {"train_steps": 2, "steps_per_episode": 2, "max_train_steps": 6, "ema_decay": 0.9}
+    cfg = RunConfig.model_validate({"workers": 1, "policy": scaled})
+    first = train_body(cfg, str(tmp_path / "r0"), pool, round=0)
+    assert (first["steps"], first["pool_episodes"], first["finetuned"]) == (6, 4, False)  # min(6, 2 x 4)
+    assert read_checkpoint(first["checkpoint"])["step"] == 6 and first["ema_action_distance"] > 0
+    cfg = RunConfig.model_validate({"workers": 1, "policy": {**scaled, "max_train_steps": 20}})
+    assert train_body(cfg, str(tmp_path / "r0b"), pool, round=0)["steps"] == 8  # 2 x 4 under the cap
+    tuned = train_body(cfg, str(tmp_path / "r1"), pool, round=1, previous=SimpleNamespace(info=first))
+    assert tuned["finetuned"] and read_checkpoint(tuned["checkpoint"])["init_from"]["checkpoint"] == first["checkpoint"]
