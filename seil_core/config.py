@@ -37,8 +37,9 @@ Sim = Literal[SIM_MODES]
 
 
 def _schedule(**kw) -> dict:
-    """A field that decides which stages run or how many processes they use, never what a stage
-    computes: left out of the section's key dump (`Section.key_dump`)."""
+    """A field that decides which stages run (with which params and inputs, which are in their keys)
+    or how many processes they use, never what a stage computes from those: left out of the
+    section's key dump (`Section.key_dump`)."""
     return {"json_schema_extra": {"schedule": True}, **kw}
 
 

@@ -254,3 +254,43 @@ def test_sigterm_interrupts_the_stages_running_side_by_side(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
     assert rc == 143, "".join(lines) + proc.stdout.read()
     assert not left, "a worker or server of the stopped run was still running 30 s after it exited"
+
+
+def test_a_round_with_the_mix_all_fine_tuning_and_scaled_steps(tmp_path):
+    """rollout.mix 'all' records three sets (base and EMA on the default scenes, EMA under E_aug);
+    the round's summary holds the harvest (sets, Fig. 4 categories, disagreement) and the training
+    (scaled steps, M_aug's action distance); round 1 fine-tunes round 0's policy; the selected
+    episodes carry their category and the run's report shows the harvest columns."""
+    text = TINY.replace(
+        "policy: {train_steps: 20}",
+        "policy: {train_steps: 20, steps_per_episode: 4, max_train_steps: 40, retrain: finetune}",
+    ).replace("rollout: {per_model: 2}", "rollout: {per_model: 2, mix: all}")
+    (tmp_path / "tiny.yaml").write_text(text)
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    proc = _evolve(tmp_path, env)
+    out, _ = proc.communicate(timeout=900)
+    assert proc.returncode == 0, out
+    run_dir = tmp_path / "art" / "runs" / "tiny"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    r0, r1 = summary["rounds"]
+    assert {"record-base", "record-ema-default", "record-ema-eaug"} <= set(r0["stages"]), r0["stages"]
+    harvest = r0["harvest"]
+    assert set(harvest["sets"]) == {"base-default", "ema-default", "ema-eaug"}
+    assert all(v["episodes"] == 4 for v in harvest["sets"].values())  # 2 tasks x 2 per set
+    wins = {k: v["successes"] for k, v in harvest["sets"].items()}
+    cats = harvest["categories"]
+    assert cats.get("P1", 0) + cats.get("P2", 0) == wins["base-default"]
+    assert cats.get("P3", 0) + cats.get("P4", 0) == wins["ema-default"] and cats.get("P5", 0) == wins["ema-eaug"]
+    assert cats.get("P2", 0) == cats.get("P3", 0)
+    assert harvest["disagreement"]["scenes"] == "default/default" and harvest["disagreement"]["pairs"] == 4
+    assert harvest["pool"] == 2 + harvest["selected"]
+    selected = TrajectoryStore.open(run_dir / "round-000" / "selected.zarr").metas()
+    assert all(m.extra["category"] in (None, "P1", "P2", "P3", "P4", "P5") for m in selected)
+    assert r0["training"]["steps"] == 20 and not r0["training"]["finetuned"]  # max(20, 4 x 2)
+    assert r1["training"]["steps"] == min(40, max(20, 4 * harvest["pool"])) and r1["training"]["finetuned"]
+    assert r0["training"]["ema_action_distance"] >= 0
+    from seil_core.policy import read_checkpoint
+
+    init = read_checkpoint(run_dir / "round-001" / "policy" / "checkpoint-latest.pt")["init_from"]
+    assert init["checkpoint"].startswith(str(run_dir / "round-000" / "policy")), init
+    assert "M_aug exactly one (%)" in (run_dir / "report.md").read_text()

@@ -673,8 +673,15 @@ def test_per_round_table_shows_the_harvest_where_runs_recorded_it(tmp_path: Path
             "disagreement": {"scenes": "default/eaug", "pairs": pairs, "exactly_one": one, "fraction": one / pairs},
             "selector_accuracy": {"correct": acc, "episodes": 10, "accuracy": acc / 10},
         }
+        s["run_stages"]["train-selector"] = {
+            "cached": False,
+            "seconds": 1.0,
+            "started": 995.0,
+            "info": {"train_accuracy": 1.0, "val_accuracy": 0.5 + 0.25 * seed, "val_episodes": 4},
+        }
         path.write_text(json.dumps(s))
     md = section(markdown(folder), "### libero_object, 1-shot, row `seil`")
+    assert "Selector accuracy on held-out expert demos (Table V): 62.5 (5/8)." in md
     header = md.splitlines()[2]
     assert "EMA-base action dist." in header and "M_aug exactly one (%)" in header
     r0, r1 = table_row(md, "0"), table_row(md, "1")

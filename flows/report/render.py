@@ -25,6 +25,7 @@ from .tables import (
     by_round,
     groups,
     harvest_cells,
+    selector_holdout,
     settings,
     stage_stats,
     stat,
@@ -211,6 +212,9 @@ def per_round_markdown(sweep: Sweep) -> list[str]:
         )
         if harvest:
             lines += [HARVEST_NOTE, ""]
+        held = selector_holdout(runs)
+        if held:
+            lines += [f"Selector accuracy on held-out expert demos (Table V): {held}.", ""]
         lines += [f"![{suite} {shots}-shot {row}]({plot_name(suite, shots, row)})", ""]
     return lines
 

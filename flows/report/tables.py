@@ -275,3 +275,20 @@ def harvest_cells(runs: list[Run]) -> dict[int, dict[str, str]] | None:
                 cells["pool"] = "/".join(str(x) for x in pools)
         out[k] = cells
     return out
+
+
+def selector_holdout(runs: list[Run]) -> str | None:
+    """The selector's task accuracy on the expert demos held out of its training
+    (`selector.holdout_per_task`; the paper's Table V), pooled over the runs' seeds; None where no
+    run held any out."""
+    held = [
+        (stage["info"]["val_accuracy"], stage["info"]["val_episodes"])
+        for r in runs
+        if r.summary is not None
+        for stage in [r.summary["run_stages"].get("train-selector") or {}]
+        if (stage.get("info") or {}).get("val_episodes")
+    ]
+    if not held:
+        return None
+    right, n = round(sum(a * e for a, e in held)), sum(e for _, e in held)
+    return f"{100 * right / n:.1f} ({right}/{n})"
