@@ -327,12 +327,15 @@ def train_cmd(
     steps: int | None = typer.Option(None, "--steps", help="Optimizer steps (default: the preset's)."),
     seed: int = typer.Option(0, "--seed", help="Seed for initialisation, batches and dropout."),
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue from OUT/checkpoint-latest.pt."),
+    init_from: str | None = typer.Option(
+        None, "--init-from", help="Fine-tune this checkpoint (its weights and normalisation) instead of from scratch."
+    ),
 ) -> None:
     """Train the BAKU policy and its EMA copy on a pool; prints the final checkpoint."""
     from seil_core.train import train
 
     with reported():
-        ckpt = train(pool, out, preset=preset, steps=steps, seed=seed, resume=resume)
+        ckpt = train(pool, out, preset=preset, steps=steps, seed=seed, resume=resume, init_from=init_from)
     typer.echo(str(ckpt))
 
 

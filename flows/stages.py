@@ -167,8 +167,8 @@ def selector_body(cfg: RunConfig, out: str, demos: Artifact, pretrained_sha256: 
 def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None, **rollouts: Artifact) -> dict:
     """Recorded demos (successes of every rollout store) -> scored -> k per task by the scheme.
     Without the selector every success is kept. Every kept episode records its Fig. 4 category
-    (`seil_core.rollout.categories`); the info holds the round's harvest (`harvest`) and the
-    selector's accuracy on the recorded successes, which it never trained on."""
+    (`seil_core.rollout.categories`); the info holds the round's harvest (`seil_core.rollout.harvest`)
+    and the selector's accuracy on the recorded successes, which it never trained on."""
     from seil_core.rollout import categories, harvest
     from seil_core.store import concat, open_finished, write_subset
 
@@ -205,7 +205,7 @@ def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None,
         )
     selected = store.metas()
     shutil.rmtree(work, ignore_errors=True)
-    return {"selected": len(store), "harvest": harvest(metas, selected), **info}
+    return {"selected": len(store), **harvest(metas, selected), **info}
 
 
 def merge_body(cfg: RunConfig, out: str, pool: Artifact, selected: Artifact) -> dict:

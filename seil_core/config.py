@@ -93,7 +93,10 @@ class PolicySection(Section):
         "steps_per_episode * E) steps, at most max_train_steps; null: train_steps for every pool.",
     )
     max_train_steps: int | None = pydantic.Field(
-        None, ge=1, description="Most optimizer steps of a scaled round (steps_per_episode); null: no cap."
+        None,
+        ge=1,
+        le=10_000_000,
+        description="Most optimizer steps of a scaled round (steps_per_episode); null: no cap.",
     )
     retrain: Literal["scratch", "finetune"] = pydantic.Field(
         "scratch",

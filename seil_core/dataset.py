@@ -147,12 +147,16 @@ class PoolData:
         start = (u[2] * n_win).long().clamp_(max=n_win - 1).numpy()
         return self._windows_at(episode.numpy(), start)
 
-    def every_window(self, batch_size: int = 512):
+    def every_window(self, batch_size: int = 512, limit: int | None = None):
         """Batches (as `sample` makes them) of every window of every episode, in episode order: a
-        deterministic pass over the whole pool (M_aug's action distance, `seil_core.ema`)."""
+        deterministic pass over the pool (M_aug's action distance, `seil_core.ema`). `limit`: at
+        most this many windows, evenly spaced over the pool."""
         windows = self.lengths - self.config.history + 1
         episode = np.repeat(np.arange(self.n_episodes), windows)
         start = np.concatenate([np.arange(w) for w in windows])
+        if limit is not None and len(episode) > limit:
+            keep = np.unique(np.linspace(0, len(episode) - 1, limit).round().astype(np.int64))
+            episode, start = episode[keep], start[keep]
         for lo in range(0, len(episode), batch_size):
             yield self._windows_at(episode[lo : lo + batch_size], start[lo : lo + batch_size])
 

@@ -87,17 +87,18 @@ class EMA:
 
 
 @torch.no_grad()
-def action_distance(base: nn.Module, ema: nn.Module, data) -> float:
+def action_distance(base: nn.Module, ema: nn.Module, data, limit: int | None = 4096) -> float:
     """How far apart M_aug's two models act: the mean Euclidean distance between the base and EMA
-    models' predicted 7-D actions, in the pool's raw action units, over every window of the pool
-    (`data`, a seil_core.dataset.PoolData) and every real (unpadded) step of each predicted chunk."""
+    models' predicted 7-D actions, in the pool's raw action units, over the windows of the pool
+    (`data`, a seil_core.dataset.PoolData; at most `limit`, evenly spaced, so that an rgb pool
+    measured on a CPU stays quick) and every real (unpadded) step of each predicted chunk."""
     was = base.training, ema.training
     base.eval()
     ema.eval()
     total, count = 0.0, 0
     scale = torch.from_numpy(data.normalizer.scale.get("action", np.ones(1, np.float32)))
     try:
-        for batch in data.every_window():
+        for batch in data.every_window(limit=limit):
             obs = {k: batch[k] for k in base.config.obs_keys}
             diff = (base(obs, batch["task"]) - ema(obs, batch["task"])) * scale  # raw units: the shift cancels
             mask = batch["mask"]

@@ -293,4 +293,7 @@ def test_a_round_with_the_mix_all_fine_tuning_and_scaled_steps(tmp_path):
 
     init = read_checkpoint(run_dir / "round-001" / "policy" / "checkpoint-latest.pt")["init_from"]
     assert init["checkpoint"].startswith(str(run_dir / "round-000" / "policy")), init
-    assert "M_aug exactly one (%)" in (run_dir / "report.md").read_text()
+    from flows.report import report
+
+    per_round = report(run_dir, tmp_path / "report").split("## Per round")[1]
+    assert "M_aug exactly one (%)" in per_round and "(0/4, default/default)" not in per_round.split("| 1 |")[1]

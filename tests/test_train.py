@@ -225,6 +225,13 @@ def test_cli(tmp_path, state_pool, monkeypatch):
     assert res.exit_code == 0, res.output
     assert "checkpoint-3.pt" in res.output
     assert calls["preset"] == "cpu" and calls["steps"] == 3 and calls["seed"] == 2 and calls["resume"] is False
+    assert calls["init_from"] is None
+    first = str(tmp_path / "run" / "checkpoint-3.pt")
+    res = runner.invoke(
+        app, ["train", "--pool", state_pool, "--out", str(tmp_path / "ft"), "--steps", "3", "--init-from", first]
+    )
+    assert res.exit_code == 0, res.output
+    assert calls["init_from"] == first and read_checkpoint(tmp_path / "ft" / "checkpoint-latest.pt")["init_from"]
     res = runner.invoke(app, ["train", "--pool", str(tmp_path / "nope.zarr"), "--out", str(tmp_path / "x")])
     assert res.exit_code == 2
     assert res.output.strip().count("\n") == 0 and res.output.startswith("error: ") and "no such store" in res.output
@@ -306,6 +313,7 @@ def test_action_distance_of_base_and_ema(state_pool, tmp_path):
 
     data = PoolData(open_finished(state_pool), PolicyConfig.preset("cpu", **TINY))
     assert sum(len(b["task"]) for b in data.every_window(batch_size=7)) == int(sum(data.lengths))
+    assert sum(len(b["task"]) for b in data.every_window(limit=10)) == 10  # evenly spaced, for big pools
 
 
 def test_train_stage_scales_steps_with_the_pool_and_fine_tunes(state_pool, tmp_path):
