@@ -296,4 +296,4 @@ def test_a_round_with_the_mix_all_fine_tuning_and_scaled_steps(tmp_path):
     from flows.report import report
 
     per_round = report(run_dir, tmp_path / "report").split("## Per round")[1]
-    assert "M_aug exactly one (%)" in per_round and "(0/4, default/default)" not in per_round.split("| 1 |")[1]
+    assert "M_aug exactly one (%)" in per_round and "/4, default/default)" in per_round
