@@ -167,9 +167,9 @@ def selector_body(cfg: RunConfig, out: str, demos: Artifact, pretrained_sha256: 
 def select_body(cfg: RunConfig, out: str, round: int, selector: Artifact | None, **rollouts: Artifact) -> dict:
     """Recorded demos (successes of every rollout store) -> scored -> k per task by the scheme.
     Without the selector every success is kept. Every kept episode records its Fig. 4 category
-    (`seil_core.rollout.categories`); the info holds the round's harvest (`seil_core.rollout.harvest`)
+    (`seil_core.selection.categories`); the info holds the round's harvest (`seil_core.selection.harvest`)
     and the selector's accuracy on the recorded successes, which it never trained on."""
-    from seil_core.rollout import categories, harvest
+    from seil_core.selection import categories, harvest
     from seil_core.store import concat, open_finished, write_subset
 
     stores = [open_finished(a.path) for _, a in sorted(rollouts.items())]

@@ -516,97 +516,7 @@ def _finish(path: str, rollout_attrs: dict):
     return store
 
 
-# ---------------------------------------------------------------------------------------------- the harvest
-CATEGORIES = ("P1", "P2", "P3", "P4", "P5")
-
-
-def scenes_of(meta) -> str:
-    """'default' or 'eaug': the scenes a rollout episode started from (stores before the field was
-    recorded: by its E_aug offsets)."""
-    return meta.extra.get("scenes") or ("eaug" if meta.eaug_offsets else "default")
-
-
-def _by_start(metas) -> dict[tuple[str, str, int, int], bool]:
-    # (source, scenes, task, j) -> success, for every recorded episode (lost ones are not recorded)
-    return {(m.source, scenes_of(m), m.task_index, int(m.extra["episode"])): m.success for m in metas}
-
-
-def categories(metas) -> list[str | None]:
-    """The paper's Fig. 4 category of each recorded episode (EpisodeMeta list), where the round's
-    rollouts define it: P1 a base success on a default scene whose EMA episode (the same task and
-    start j) failed, P2 both succeeded (the base episode), P3 both succeeded (the EMA one), P4 an
-    EMA-only success on a default scene, P5 an EMA success under E_aug. None: a failure, a base
-    success under E_aug (no category of the paper's), or a default-scene success whose other model
-    did not roll out that scene (the mix 'base-default-ema-eaug') or lost it."""
-    outcome = _by_start(metas)
-    out: list[str | None] = []
-    for m in metas:
-        scenes, j = scenes_of(m), int(m.extra["episode"])
-        other = outcome.get(("ema" if m.source == "base" else "base", "default", m.task_index, j))
-        if not m.success or m.source not in ("base", "ema"):
-            out.append(None)
-        elif m.source == "ema" and scenes == "eaug":
-            out.append("P5")
-        elif scenes != "default" or other is None:
-            out.append(None)
-        elif m.source == "base":
-            out.append("P2" if other else "P1")
-        else:
-            out.append("P3" if other else "P4")
-    return out
-
-
-def disagreement(metas) -> dict | None:
-    """M_aug's disagreement: over the rollout start states (task, j) that both the base and the EMA
-    model rolled out, the fraction where exactly one of them succeeded; on default scenes where
-    both rolled them out, else on the scenes each did (E_aug's offsets then differ between the
-    two). None: only one model rolled out."""
-    outcome = _by_start(metas)
-    sets = {(src, sc) for src, sc, _, _ in outcome}
-    base = sorted(sc for src, sc in sets if src == "base")
-    ema = sorted(sc for src, sc in sets if src == "ema")
-    if not base or not ema:
-        return None
-    same = [sc for sc in base if sc in ema]
-    b, e = (same[0], same[0]) if same else (base[0], ema[0])
-    pairs = [
-        (won, outcome[("ema", e, task, j)])
-        for (src, sc, task, j), won in outcome.items()
-        if src == "base" and sc == b and ("ema", e, task, j) in outcome
-    ]
-    one = sum(x != y for x, y in pairs)
-    return {
-        "scenes": f"{b}/{e}",
-        "pairs": len(pairs),
-        "exactly_one": one,
-        "fraction": float(f"{one / len(pairs):.4f}") if pairs else None,
-    }
-
-
-def harvest(recorded, selected) -> dict:
-    """One round's harvest for its summary: episodes and successes per rollout set (model and
-    scenes), successes per Fig. 4 category (`categories`), the selected episodes per category (as
-    they recorded it), and M_aug's disagreement. `recorded`, `selected`: EpisodeMeta lists."""
-    sets: dict[str, dict[str, int]] = {}
-    for m in recorded:
-        cell = sets.setdefault(f"{m.source}-{scenes_of(m)}", {"episodes": 0, "successes": 0})
-        cell["episodes"] += 1
-        cell["successes"] += m.success
-
-    def count(labels) -> dict[str, int]:
-        labels = list(labels)
-        return {c: n for c in CATEGORIES if (n := labels.count(c))}
-
-    return {
-        "sets": dict(sorted(sets.items())),
-        "categories": count(categories(recorded)),
-        "selected_categories": count(m.extra.get("category") for m in selected),
-        "disagreement": disagreement(recorded),
-    }
-
-
 __all__ = [
-    "CATEGORIES",
     "EpisodeOutcome",
     "EpisodeSpec",
     "PolicyError",
@@ -616,8 +526,5 @@ __all__ = [
     "policy_episode",
     "record_rollouts",
     "record_rollouts_many",
-    "categories",
-    "disagreement",
-    "harvest",
     "write_video",
 ]

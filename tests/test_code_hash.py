@@ -82,7 +82,14 @@ def test_modules_are_derived_not_listed():
         "_side_by_side_workers",
         "round_sr",
     )
-    assert code_closure(STAGES["train-policy"].body).parts == ("train_body", "_PROGRESS", "_progress")
+    assert code_closure(STAGES["train-policy"].body).parts == (
+        "train_body",
+        "_PROGRESS",
+        "_checkpoint",
+        "_progress",
+        "read_step",
+        "round_sr",
+    )
     assert "envs.eaug" not in mods["train-policy"]
     for name in ("train-policy", "train-selector", "select", "merge-pool"):  # of envs/ only the error base
         assert {m for m in mods[name] if m.partition(".")[0] == "envs"} == {"envs", "envs.errors"}, name
@@ -250,8 +257,8 @@ def _insert_comment(f: Path, function: str) -> None:
     [
         ("eval_body", {"evaluate"}),
         ("demos_body", {"expert-demos"}),
-        ("_checkpoint", {"record", "evaluate"}),  # a helper both bodies call
-        ("round_sr", {"evaluate"}),
+        ("_checkpoint", {"record", "evaluate", "train-policy"}),  # a helper three bodies call
+        ("round_sr", {"evaluate", "train-policy", "select"}),
         ("say", set()),  # flows/stages.py code no body runs
         ("stage_task", set()),
     ],

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from seil_core.selection import SCHEMES, SelectionError, choose, select
+from seil_core.selection import SCHEMES, SelectionError, categories, choose, disagreement, harvest, select
 from seil_core.store import Episode, EpisodeMeta, TrajectoryStore
 
 # task -> [(success, confidence)]; failures carry the extreme confidences, so a scheme that
@@ -144,3 +144,77 @@ def test_cli(scored, tmp_path):
     r = runner.invoke(app, ["select", "--scored", scored.path, "--scheme", "best", "--out", str(tmp_path / "t.zarr")])
     assert r.exit_code == 2
     assert r.output.strip().count("\n") == 0 and "valid: ascending" in r.output
+
+
+def _recorded(source: str, scenes: str, wins: list[bool], task: int = 0) -> list[EpisodeMeta]:
+    """Rollout metas of one set: episode j of `task` succeeded where wins[j]."""
+    return [
+        EpisodeMeta(
+            task_index=task,
+            task_name=f"task-{task}",
+            instruction="",
+            source=source,
+            success=w,
+            eaug_offsets={"obj": [0.01, 0.0]} if scenes == "eaug" else {},
+            extra={"episode": j, "scenes": scenes},
+        )
+        for j, w in enumerate(wins)
+    ]
+
+
+def test_fig4_categories_where_the_mix_defines_them():
+    """P1 base only, P2/P3 both (base/EMA episode), P4 EMA only on the same default scene, P5 an EMA
+    success under E_aug; None for failures and wherever the other model did not roll out the scene."""
+    base = _recorded("base", "default", [True, True, False, False])
+    ema = _recorded("ema", "default", [False, True, True, False])
+    ema_eaug = _recorded("ema", "eaug", [True, False, True, True])
+    assert categories(base + ema + ema_eaug) == [
+        *("P1", "P2", None, None),
+        *(None, "P3", "P4", None),
+        *("P5", None, "P5", "P5"),
+    ]
+    # the paper's P1+P2+P5 mix: no EMA episode on default scenes, so base successes are not split
+    assert categories(base + ema_eaug) == [None, None, None, None, "P5", None, "P5", "P5"]
+    # today's mix under E_aug: no default scene, no P1-P4; a base success under E_aug has no category
+    base_eaug = _recorded("base", "eaug", [True, False, False, False])
+    assert categories(base_eaug + ema_eaug) == [None] * 4 + ["P5", None, "P5", "P5"]
+    # a lost partner (not in the store) leaves the success uncategorised; another task is another scene
+    assert categories(base + ema[:1]) == ["P1", None, None, None, None]
+    assert categories(_recorded("base", "default", [True], task=1) + ema) == [None] * 5
+
+
+def test_maug_disagreement_counts_start_states_where_exactly_one_model_succeeds():
+    base = _recorded("base", "default", [True, True, False, False])
+    ema = _recorded("ema", "default", [False, True, True, False])
+    ema_eaug = _recorded("ema", "eaug", [True, True, True, True])
+    # default scenes on both sides where both rolled them out (start 0 and 2 disagree)
+    assert disagreement(base + ema + ema_eaug) == {
+        "scenes": "default/default",
+        "pairs": 4,
+        "exactly_one": 2,
+        "fraction": 0.5,
+    }
+    # else the scenes each rolled out (P1+P2+P5: base on default, EMA under E_aug of the same starts)
+    assert disagreement(base + ema_eaug) == {"scenes": "default/eaug", "pairs": 4, "exactly_one": 2, "fraction": 0.5}
+    assert disagreement(base + ema[:3]) == {
+        "scenes": "default/default",
+        "pairs": 3,
+        "exactly_one": 2,
+        "fraction": 0.6667,
+    }
+    assert disagreement(base) is None
+
+
+def test_harvest_counts_sets_categories_and_the_selected():
+    recorded = _recorded("base", "default", [True, True, False]) + _recorded("ema", "default", [False, True, True])
+    selected = [
+        m.model_copy(update={"extra": {**m.extra, "category": c}}) for m, c in zip(recorded, categories(recorded)) if c
+    ]
+    h = harvest(recorded, selected[:2])
+    assert h["sets"] == {
+        "base-default": {"episodes": 3, "successes": 2},
+        "ema-default": {"episodes": 3, "successes": 2},
+    }
+    assert h["categories"] == {"P1": 1, "P2": 1, "P3": 1, "P4": 1}
+    assert h["selected_categories"] == {"P1": 1, "P2": 1}
+    assert h["disagreement"]["exactly_one"] == 2
