@@ -10,8 +10,9 @@ each written atomically (temp file + os.replace). A checkpoint holds model, EMA,
 the RNG states (torch, numpy, python, the data sampler's generator), the config (with
 `lang_encoder` resolved to what was used), normalisation statistics, the tasks (suite indices,
 names, instructions, sentence embeddings), observation keys and shapes, and the pool's identity
-(fingerprint, episodes, steps). With `resume`, a run continues from checkpoint-latest.pt and ends
-in exactly the weights an uninterrupted run with the same seed reaches (tests/test_train.py).
+(fingerprint, episodes, steps), and for a fine-tuned run (`init_from`) the checkpoint it started
+from. With `resume`, a run continues from checkpoint-latest.pt and ends in exactly the weights an
+uninterrupted run with the same seed reaches (tests/test_train.py).
 """
 
 from __future__ import annotations
