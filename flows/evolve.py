@@ -288,6 +288,8 @@ def _round(
         )
         + ("" if next_pool is None else f"  pool -> {next_pool.info.get('episodes')} episodes")
     )
+    if selected is not None:
+        say(f"round {round_index} harvest: {describe_harvest(selected.info)}")
     return {
         "round": round_index,
         "training": {k: v for k, v in policy.info.items() if k != "checkpoint"},
@@ -323,6 +325,20 @@ def evolve(
     index = artifacts.path("stage-index") if artifacts.is_local else None
     with interrupt_stages_on_exit():  # a stop must not wait for the stages running in the threads
         return _evolve(config, name, t0, run_dir, index, dask_address, dask_local)
+
+
+def describe_harvest(info: dict[str, Any]) -> str:
+    """The select stage's info in one line: successes per rollout set, per Fig. 4 category, M_aug's
+    disagreement, the selected."""
+    sets = ", ".join(f"{name} {v['successes']}/{v['episodes']}" for name, v in info.get("sets", {}).items())
+    cats = " ".join(f"{c} {n}" for c, n in info.get("categories", {}).items())
+    one = info.get("disagreement")
+    return (
+        f"successes {sets}"
+        + (f"  ({cats})" if cats else "")
+        + (f"; exactly one of base/EMA on {one['exactly_one']}/{one['pairs']} starts" if one else "")
+        + f"; {info.get('selected', 0)} selected"
+    )
 
 
 def pretrained_digest(path: str | None) -> str | None:

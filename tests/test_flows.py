@@ -284,6 +284,7 @@ def test_a_round_with_the_mix_all_fine_tuning_and_scaled_steps(tmp_path):
     assert cats.get("P2", 0) == cats.get("P3", 0)
     assert harvest["disagreement"]["scenes"] == "default/default" and harvest["disagreement"]["pairs"] == 4
     assert harvest["pool"] == 2 + harvest["selected"]
+    assert "round 0 harvest: successes base-default " in out and "exactly one of base/EMA on " in out, out
     selected = TrajectoryStore.open(run_dir / "round-000" / "selected.zarr").metas()
     assert all(m.extra["category"] in (None, "P1", "P2", "P3", "P4", "P5") for m in selected)
     assert r0["training"]["steps"] == 20 and not r0["training"]["finetuned"]  # max(20, 4 x 2)
