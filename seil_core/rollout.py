@@ -463,6 +463,7 @@ def record_rollouts_many(
                         "obs_mode": res.obs_mode,
                         "policy": res.spec.label,
                         "episode": j,
+                        "scenes": "eaug" if eaug else "default",
                         "eaug_tries": info.get("eaug_tries", 0),
                         **start_record(info),
                     },

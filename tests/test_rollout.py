@@ -160,6 +160,9 @@ def test_eaug_offsets_recorded_bounded_and_deterministic(pool, tmp_path):
     assert ma[0].extra["placement_seed"] != ma[1].extra["placement_seed"]
     offsets = np.array([v for m in ma for v in m.eaug_offsets.values()])
     assert offsets.shape[1] == 2 and np.abs(offsets).max() <= 0.02 and np.abs(offsets).max() > 0
+    # each episode records its scenes (the Fig. 4 categories count by them)
+    assert {m.extra["scenes"] for m in ma} == {"eaug"}
+    assert {m.extra["scenes"] for m in run("d.zarr", eaug=None).metas()} == {"default"}
 
 
 def test_base_and_ema_roll_out_at_once_into_their_stores(pool, tmp_path):
