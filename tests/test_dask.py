@@ -60,7 +60,7 @@ def test_record_stages_on_local_dask_cluster(tmp_path):
                     cfg,
                     rd / f"rollouts-{m}.zarr",
                     label=f"record-{m} r0",
-                    params={"model": m, "round": 0},
+                    params={"model": m, "round": 0, "scenes": "eaug"},
                     inputs={"policy": policy},
                 )
                 for m in ("base", "ema")

@@ -30,6 +30,7 @@ from seil_core.artifacts import RecordPath, relative, resolve, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "results"
+ARCHIVE = RESULTS / "archive" / "old-protocol"  # the sweeps these tests copy: records of the old protocol
 
 
 def _texts(root: Path) -> str:
@@ -166,10 +167,10 @@ def test_summary_stage_records_are_relative_to_the_run_folder(tmp_path):
 
 def _copy_sweep(dst_root: Path, sweep: str = "cpu-components") -> Path:
     """The committed sweep's records as an artifact root holds them: ROOT/sweeps/S and ROOT/runs/*."""
-    src = RESULTS / "sweeps" / sweep
+    src = ARCHIVE / "sweeps" / sweep
     shutil.copytree(src, dst_root / "sweeps" / sweep)
     for entry in json.loads((src / "sweep.json").read_text())["runs"]:
-        run = RESULTS / "runs" / entry["run"]
+        run = ARCHIVE / "runs" / entry["run"]
         if run.is_dir():
             shutil.copytree(run, dst_root / "runs" / entry["run"])
     return dst_root / "sweeps" / sweep
@@ -181,7 +182,7 @@ def _report_files(folder: Path) -> dict[str, str]:
 
 @pytest.mark.parametrize("sweep", ["cpu-components", "cpu-long"])  # cpu-long has missing runs
 def test_report_of_a_copied_then_moved_sweep_is_the_committed_one(tmp_path, sweep):
-    committed = _report_files(RESULTS / "sweeps" / sweep)
+    committed = _report_files(ARCHIVE / "sweeps" / sweep)
     folder = _copy_sweep(tmp_path / "machine-a" / "artifacts", sweep)
     report(folder, tmp_path / "out-a")
     assert _report_files(tmp_path / "out-a") == committed
@@ -212,7 +213,7 @@ def _as_absolute(root: Path, machine: str) -> None:
 
 
 def test_report_reads_records_with_another_machines_absolute_paths(tmp_path):
-    committed = _report_files(RESULTS / "sweeps" / "cpu-components")
+    committed = _report_files(ARCHIVE / "sweeps" / "cpu-components")
     root = tmp_path / "artifacts"
     folder = _copy_sweep(root)
     _as_absolute(root, "/old-machine/home/someone/artifacts")
@@ -224,7 +225,7 @@ def test_report_reads_records_with_another_machines_absolute_paths(tmp_path):
 def test_a_run_folder_copied_alone_is_reported_via_the_cli(tmp_path):
     name = "cpu-components-libero_object-1shot-seil-seed0"
     run = tmp_path / "copied" / name
-    shutil.copytree(RESULTS / "runs" / name, run)
+    shutil.copytree(ARCHIVE / "runs" / name, run)
     moved = tmp_path / "moved-here"
     shutil.move(run, moved)
     from flows.cli import app
