@@ -77,16 +77,20 @@ def main() -> None:
     print("| " + " | ".join(header) + " |")
     print("|---|---|---|---|---|---|---|---|")
     for (suite, shots), seeds in sorted(cells.items()):
+        # each seed's demo starts and both rows' episodes, read once for the three parts
+        loaded = {
+            seed: (demo_states(old), eval_rows(old, args.model), eval_rows(new, args.model))
+            for seed, (old, new) in sorted(seeds.items())
+        }
         for part, keep in (
             ("the demos' own scenes", lambda e, demos: (e["task_index"], e["init_state_index"]) in demos),
             ("the other states", lambda e, demos: (e["task_index"], e["init_state_index"]) not in demos),
             ("all", lambda e, demos: True),
         ):
             pairs, per_seed = {}, []
-            for seed, (old, new) in sorted(seeds.items()):
-                demos = demo_states(old)
-                a = [e for e in eval_rows(old, args.model) if keep(e, demos)]
-                b = [e for e in eval_rows(new, args.model) if keep(e, demos)]
+            for seed, (demos, old_rows, new_rows) in loaded.items():
+                a = [e for e in old_rows if keep(e, demos)]
+                b = [e for e in new_rows if keep(e, demos)]
                 pa, pb = pair_outcomes(a, b)
                 if len(pa):
                     pairs[seed] = (pa, pb)
