@@ -26,7 +26,7 @@ from prefect import flow, get_run_logger
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from flows.caching import Artifact
-from flows.stages import interrupt_stages_on_exit, run_stage, say, stages_code
+from flows.stages import interrupt_stages_on_exit, run_stage, say, stage_codes, stages_code
 from seil_core.artifacts import ArtifactRoot
 from seil_core.config import RunConfig
 from seil_core.errors import SeilError
@@ -419,7 +419,8 @@ def _evolve(
         "started": t0,
         "wall_seconds": time.time() - t0,
         "code": stages_code(),
-    }  # the stages' code: a sweep re-runs a run finished by other code
+        "stage_codes": stage_codes(),
+    }  # the stages' code: a sweep re-runs a run finished by other code (flows.sweep.finished)
     from flows.report import publish
 
     publish(summary, run_dir)

@@ -340,6 +340,13 @@ def stages_code() -> str:
     return hashlib.sha256("".join(f"{n}\0{s.code}\0" for n, s in sorted(STAGES.items())).encode()).hexdigest()[:16]
 
 
+def stage_codes() -> dict[str, str]:
+    """Each stage's code part, by stage name: what a run summary records, so that a stage added
+    later (which the run's config did not use) does not make the run another code's run, while a
+    changed or removed one does (`flows.sweep.finished`)."""
+    return {n: s.code for n, s in sorted(STAGES.items())}
+
+
 @task(cache_policy=StageKeyPolicy(), persist_result=True)
 def stage_task(
     stage_name: str,

@@ -26,7 +26,7 @@ from typing import Any
 import pydantic
 from prefect import flow, get_run_logger
 
-from flows.stages import say, stages_code
+from flows.stages import say, stage_codes, stages_code
 from seil_core.artifacts import RecordPath, resolve, write_json
 from seil_core.config import (
     ConfigError,
@@ -164,13 +164,22 @@ def same_config(recorded: Any, cfg: RunConfig) -> bool:
 def finished(run_dir: Path, cfg: RunConfig) -> bool | None:
     """True when the run folder holds a summary of a finished run with exactly this config, made by
     the stages' current code; None when it was made by other code (re-running it recomputes only
-    the stages whose code changed); False otherwise."""
+    the stages whose code changed); False otherwise.
+
+    "Current code": every stage the summary records (`stage_codes`) has the same code now and still
+    exists. A stage added since is not the run's (its config did not ask for it: a new section's
+    default keeps the old behaviour, `same_config`). A summary from before per-stage codes is
+    compared on the one hash of all stages (`stages_code`)."""
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
         return False
     if not same_config(summary.get("config"), cfg):
         return False
+    recorded = summary.get("stage_codes")
+    if isinstance(recorded, dict) and recorded:
+        now = stage_codes()
+        return True if all(now.get(n) == c for n, c in recorded.items()) else None
     return True if summary.get("code") == stages_code() else None
 
 

@@ -166,7 +166,7 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     # A run finished by other stage code re-enters evolve; its stages, whose keys still hold, are
     # not recomputed (Prefect's cache), and its summary then names the current code.
     summary_path = sweep_folder / record["runs"][0]["run_dir"] / "summary.json"
-    stale = {**first, "code": "0123456789abcdef"}
+    stale = {**first, "code": "0123456789abcdef", "stage_codes": {**first["stage_codes"], "evaluate": "0123456789abcdef"}}
     summary_path.write_text(json.dumps(stale))
     third = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert third.returncode == 0, third.stdout + third.stderr
@@ -174,6 +174,7 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     assert "finished before by other stage code: resuming" in third.stdout, third.stdout
     redone = json.loads(summary_path.read_text())
     assert redone["code"] == first["code"] != stale["code"]
+    assert redone["stage_codes"] == first["stage_codes"] != stale["stage_codes"]
     stages = [redone["run_stages"]["expert-demos"], *redone["rounds"][0]["stages"].values()]
     assert all(s["cached"] for s in stages), stages
     assert redone["rounds"][0]["success_rate"] == first["rounds"][0]["success_rate"]
@@ -348,3 +349,34 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
         ]
     assert not any(d.exists() for d in stale)  # other code's records do not outlive it
     assert committed(cfg_path, results, seeds=[0]) and committed(cfg_path, results, seeds=[1])
+
+
+def test_finished_compares_the_stages_a_run_recorded(tmp_path, monkeypatch):
+    """A run summary's per-stage codes: a stage added since does not make the run stale; a changed
+    or removed one does; a summary with only the one hash of all stages is compared on it."""
+    import flows.sweep as sweep_mod
+    from flows.stages import stage_codes
+    from flows.sweep import finished
+
+    _write(tmp_path / "tiny.yaml", TINY_RUN)
+    cfg_path = _write(tmp_path / "mini.yaml", TINY_SWEEP)
+    cfg = load_sweep(cfg_path)[1][0].config
+    run = tmp_path / "run"
+
+    def summary(**extra):
+        _write(run / "summary.json", json.dumps({"config": json.loads(cfg.model_dump_json()), **extra}))
+
+    codes = stage_codes()
+    summary(code="0123456789abcdef", stage_codes=codes)
+    assert finished(run, cfg) is True  # the per-stage record decides, not the old all-stage hash
+    monkeypatch.setattr(sweep_mod, "stage_codes", lambda: {**codes, "robustness": "feedfacefeedface"})
+    assert finished(run, cfg) is True  # a stage added since: not the run's
+    monkeypatch.setattr(sweep_mod, "stage_codes", lambda: {**codes, "evaluate": "feedfacefeedface"})
+    assert finished(run, cfg) is None  # a stage it ran changed
+    monkeypatch.setattr(sweep_mod, "stage_codes", lambda: {n: c for n, c in codes.items() if n != "select"})
+    assert finished(run, cfg) is None  # a stage it recorded is gone
+    monkeypatch.undo()
+    summary(code="0123456789abcdef")
+    assert finished(run, cfg) is None  # no per-stage record: the all-stage hash
+    summary(code=sweep_mod.stages_code())
+    assert finished(run, cfg) is True
