@@ -12,7 +12,11 @@ demos:
 policy:
   preset: cpu
   train_steps: 2000
-  ema_decay: 0.999
+  steps_per_episode: null
+  max_train_steps: null
+  retrain: scratch
+  ema_decay: null
+  ema_warmup: null
 evolution:
   rounds: 0
   patience: 2
@@ -22,11 +26,15 @@ rollout:
   eaug: true
   eaug_magnitude: 0.03
   maug: true
+  mix: same
+  eaug_first_round: true
   starts: sampled
 selector:
   enabled: true
   variant: image
   epochs: 30
+  holdout_per_task: 0
+  pretrained_path: null
 selection:
   k: 4
   scheme: ascending
