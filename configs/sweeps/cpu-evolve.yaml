@@ -1,0 +1,21 @@
+# Issue 19's main comparison at CPU scale: baseline (round 0) vs SEIL at rounds 1 and 2 vs the
+# control, 1 shot, 3 seeds, on the held-out protocol (configs/cpu-scale.yaml). The harvest is sized
+# so that k binds: 12 rollouts per task per model, the paper's best mix (the base model on the
+# default scenes, the EMA model under E_aug: P1+P2+P5), 24 per task per round, of which about 10
+# succeed at round 0's rates (official view ~60%, perturbed ~25-30%), 8 kept. Every round trains
+# the preset's 2000 steps: a policy section that scales them (steps_per_episode) is in round 0's
+# key too, and round 0 must be cpu-baseline's `baseline` row (same demos, policy and evaluation
+# settings: its stages are copied through the stage index, not recomputed).
+# `control` keeps the pool (grow_pool: false): round r retrains round 0's pool with seed + r, so
+# "SEIL > control" pairs the pool's effect with the training seed held equal.
+base: ../cpu-scale.yaml
+suites: [libero_object, libero_spatial]
+shots: [1]
+seeds: [0, 1, 2]
+run:
+  evolution: {rounds: 2}
+  rollout: {per_model: 12, mix: base-default-ema-eaug}
+  selection: {k: 8}
+rows:
+  seil: {}
+  control: {evolution: {grow_pool: false}}
