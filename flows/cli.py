@@ -398,6 +398,63 @@ def import_replay(
     typer.echo(f"{out}: {len(store)} episodes, {store.n_steps} steps, fingerprint {store.fingerprint}")
 
 
+def _report_export(result, seconds: float, verb: str) -> None:
+    """The result line, then every note: what the format could not hold, or what was inferred."""
+    typer.echo(f"{verb} {result.episodes} episodes ({result.steps} steps) to {result.path} in {seconds:.1f} s")
+    if result.notes:
+        typer.echo("note: what this format does not hold as the store does:" if verb == "exported" else "note:")
+        for line in result.notes:
+            typer.echo(f"  - {line}")
+
+
+@app.command("export")
+def export_cmd(
+    store: str = typer.Argument(..., help="A finished trajectory store (a pool, demos, rollouts)."),
+    fmt: str = typer.Option(
+        ...,
+        "--format",
+        help="lerobot (LeRobotDataset v3.0 folder), robomimic (HDF5 file) or replay (diffusion_policy "
+        "ReplayBuffer, Zarr v2).",
+    ),
+    out: str = typer.Option(..., "--out", help="Where to write it (replaced if it exists)."),
+) -> None:
+    """Export a store for other libraries' loaders: LeRobot, robomimic, diffusion_policy.
+
+    Every episode keeps its provenance (source, round, model, E_aug offsets, selector confidence,
+    seed) in the format's per-episode metadata. What the format cannot hold is listed after the
+    result line (docs/store.md, "Export and import").
+    """
+    import time
+
+    from seil_core.export import export_store
+
+    t0 = time.perf_counter()
+    with reported(ValueError):
+        result = export_store(store, fmt, out)
+    _report_export(result, time.perf_counter() - t0, "exported")
+
+
+@app.command("import-lerobot")
+def import_lerobot_cmd(
+    src: Path = typer.Argument(..., help="A LeRobotDataset v3.0 folder (meta/info.json, data/, videos/)."),
+    out: str = typer.Option(..., "--out", help="Trajectory store to write (replaced if it exists)."),
+) -> None:
+    """Import a LeRobotDataset v3.0 folder (e.g. LIBERO data in LeRobot form) as a store.
+
+    LeRobot's LIBERO features map to the store's keys (observation.state into ee_states and
+    gripper_states, observation.images.image / image2 into agentview_rgb / eye_in_hand_rgb);
+    a dataset exported by `seil export` gets its episodes' metadata back.
+    """
+    import time
+
+    from seil_core.export import import_lerobot
+
+    t0 = time.perf_counter()
+    with reported(ValueError):
+        result = import_lerobot(src, out)
+    _report_export(result, time.perf_counter() - t0, "imported")
+
+
 # ---------------------------------------------------------- rollouts and evaluation (seil_core)
 @app.command("rollout")
 def rollout(

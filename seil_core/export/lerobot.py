@@ -38,7 +38,7 @@ FPS = 20  # LIBERO's control frequency (robosuite control_freq 20 Hz), as LeRobo
 CHUNKS_SIZE = 1000  # files per chunk folder, LeRobot's default
 FRAMES_PER_FILE = 100_000  # a new data/video file after this many frames (at an episode boundary)
 VIDEO_CODEC = ("libx264", "h264", "yuv420p")  # encoder, codec name in info.json, pixel format
-VIDEO_CRF = 18  # x264 quality: visually lossless; a decoded pixel differs by a few levels at most
+VIDEO_CRF = 18  # x264 quality: visually lossless (mean error about 2 levels in the tests)
 VIDEO_GOP = 2  # a key frame every 2 frames, as LeRobot's encoder: random access costs one extra frame
 PATH = "chunk-{chunk:03d}/file-{file:03d}"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -348,8 +348,9 @@ def export_lerobot(store_path: str | Path, out: str | Path, *, robot_type: str =
 
     if cameras:
         notes.append(
-            f"images are H.264 video (crf {VIDEO_CRF}, yuv420p): lossy, a decoded pixel is within a few levels "
-            "of the store's; images are right way up, as the store holds them"
+            f"images are H.264 video (crf {VIDEO_CRF}, yuv420p, as LeRobot's own videos are lossy): a decoded "
+            "frame is within about 2 levels of the store's on average, single pixels at sharp colour edges "
+            "further (chroma subsampling); images are right way up, as the store holds them"
         )
     if store.first_frame_shape is not None:
         notes.append("first frames (the selector's input) are not written; a camera's frame 0 stands in on import")
