@@ -1,13 +1,19 @@
 #!/usr/bin/env bash
 # Creates (or updates) the project's virtual environment in .venv with the pinned stack.
 # Idempotent: a stamp keyed on the install inputs makes a second run a no-op (~0 s).
+# `--readers` also makes .venv-readers (scripts/setup-readers.sh: LeRobot, robomimic and zarr 2 for
+# the export tests, apart because their pins conflict with ours); scripts/test.sh passes it.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 VENV="${SEIL_VENV:-.venv}"
 PY="${SEIL_PYTHON:-python3.11}"
+readers() { if [ "${1:-}" = "--readers" ]; then bash scripts/setup-readers.sh; fi; }
 key=$(cat pyproject.toml constraints.txt scripts/setup.sh | sha256sum | cut -c1-16)
 stamp="$VENV/.seil-setup-$key"
-[ -f "$stamp" ] && exit 0
+if [ -f "$stamp" ]; then
+  readers "$@"
+  exit 0
+fi
 
 # Headless rendering for MuJoCo (EGL on Mesa's software rasteriser, OSMesa as fallback).
 # chromium + chromium-driver: the headless browser test of the served Prefect UI (tests/test_ui.py).
@@ -44,3 +50,4 @@ quiet "${pip[@]}" -c constraints.txt --no-deps --force-reinstall "opencv-python-
 rm -f "$VENV"/.seil-setup-*
 touch "$stamp"
 echo "[setup] done: $VENV"
+readers "$@"

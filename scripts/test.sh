@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Second README command: set up (if needed) and run the whole test suite.
+# Second README command: set up (if needed, the readers' venv too) and run the whole test suite.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --readers
 source scripts/env.sh
 # Lint and format first (seconds): the tree is ruff-clean or the run fails (settings: pyproject.toml).
 .venv/bin/ruff check .

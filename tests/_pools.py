@@ -67,8 +67,10 @@ def committed_size_pool(path, *, seed: int = 0) -> str:
     rng = np.random.default_rng(seed)
     specs = list_tasks_of("libero_object")
     episodes = []
-    for j, (spec, source) in enumerate([(s, "expert") for s in specs] + [(specs[k], src) for k, src in
-                                                                          ((0, "base"), (3, "ema"), (5, "ema"), (8, "base"))]):
+    for j, (spec, source) in enumerate(
+        [(s, "expert") for s in specs]
+        + [(specs[k], src) for k, src in ((0, "base"), (3, "ema"), (5, "ema"), (8, "base"))]
+    ):
         T = int(rng.integers(150, 301))
         rollout = source != "expert"
         data = {
@@ -90,7 +92,9 @@ def committed_size_pool(path, *, seed: int = 0) -> str:
             confidence=float(rng.uniform(0.2, 0.9)) if rollout else None,
             provenance={"store": f"round-000/rollouts-{source}.zarr", "episode": j} if rollout else {},
             extra={"suite": "libero_object", "obs_mode": "state", "sim": "fast"}
-            | ({"policy": f"round-000/policy:{source}", "scenes": "eaug"} if rollout else {"origin": "scripted-expert"}),
+            | (
+                {"policy": f"round-000/policy:{source}", "scenes": "eaug"} if rollout else {"origin": "scripted-expert"}
+            ),
         )
         frame = rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
         episodes.append(Episode(data=data, meta=meta, first_frame=frame))

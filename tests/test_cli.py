@@ -21,6 +21,8 @@ COMMANDS = [
     ["train"],
     ["inspect"],
     ["import-replay"],
+    ["import-lerobot"],
+    ["export"],
     ["rollout"],
     ["eval"],
     ["demos"],

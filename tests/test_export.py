@@ -116,7 +116,12 @@ def test_lerobot_import_of_a_foreign_dataset(pool, tmp_path):
     back, src = TrajectoryStore.open(tmp_path / "back.zarr", "r"), TrajectoryStore.open(pool, "r")
     same_arrays(src, back)
     for a, b in zip(src.metas(), back.metas()):
-        assert (b.task_index, b.task_name, b.instruction, b.source) == (a.task_index, a.task_name, a.instruction, "expert")
+        assert (b.task_index, b.task_name, b.instruction, b.source) == (
+            a.task_index,
+            a.task_name,
+            a.instruction,
+            "expert",
+        )
         assert b.extra["suite"] == "libero_object" and b.extra["origin"] == "lerobot"
     assert any("expert demo" in n for n in res.notes)
 

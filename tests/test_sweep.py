@@ -166,7 +166,11 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     # A run finished by other stage code re-enters evolve; its stages, whose keys still hold, are
     # not recomputed (Prefect's cache), and its summary then names the current code.
     summary_path = sweep_folder / record["runs"][0]["run_dir"] / "summary.json"
-    stale = {**first, "code": "0123456789abcdef", "stage_codes": {**first["stage_codes"], "evaluate": "0123456789abcdef"}}
+    stale = {
+        **first,
+        "code": "0123456789abcdef",
+        "stage_codes": {**first["stage_codes"], "evaluate": "0123456789abcdef"},
+    }
     summary_path.write_text(json.dumps(stale))
     third = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert third.returncode == 0, third.stdout + third.stderr

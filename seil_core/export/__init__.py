@@ -26,4 +26,12 @@ def export_store(store: str | Path, fmt: str, out: str | Path) -> ExportResult:
     return FORMATS[fmt](store, out)
 
 
-__all__ = ["FORMATS", "ExportResult", "export_store", "export_lerobot", "export_robomimic", "export_replay", "import_lerobot"]
+__all__ = [
+    "FORMATS",
+    "ExportResult",
+    "export_store",
+    "export_lerobot",
+    "export_robomimic",
+    "export_replay",
+    "import_lerobot",
+]

@@ -187,13 +187,27 @@ def _pandas_index_table(tasks: list[str]):
             {"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object", "metadata": None}
         ],
         "columns": [
-            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": None},
-            {"name": None, "field_name": "__index_level_0__", "pandas_type": "unicode", "numpy_type": "object", "metadata": None},
+            {
+                "name": "task_index",
+                "field_name": "task_index",
+                "pandas_type": "int64",
+                "numpy_type": "int64",
+                "metadata": None,
+            },
+            {
+                "name": None,
+                "field_name": "__index_level_0__",
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
         ],
         "creator": {"library": "pyarrow", "version": pa.__version__},
         "pandas_version": "2.2.0",
     }
-    table = pa.table({"task_index": pa.array(range(len(tasks)), pa.int64()), "__index_level_0__": pa.array(tasks, pa.string())})
+    table = pa.table(
+        {"task_index": pa.array(range(len(tasks)), pa.int64()), "__index_level_0__": pa.array(tasks, pa.string())}
+    )
     return table.replace_schema_metadata({b"pandas": json.dumps(meta).encode()})
 
 
@@ -489,7 +503,9 @@ def import_lerobot(src: str | Path, out: str | Path, *, batch_steps: int = 20_00
                 first = int(round(row[f"videos/{name}/from_timestamp"] * fps))
                 x = videos[path][first : first + T]
                 if len(x) != T:
-                    raise LeRobotImportError(f"{path}: episode {row['episode_index']} needs {T} frames from {first}, has {len(x)}")
+                    raise LeRobotImportError(
+                        f"{path}: episode {row['episode_index']} needs {T} frames from {first}, has {len(x)}"
+                    )
                 ep_data[ks[0]] = x
                 continue
             x = columns[name][lo:hi].reshape(T, -1)

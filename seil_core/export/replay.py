@@ -52,10 +52,16 @@ def export_replay(store_path: str | Path, out: str | Path) -> ExportResult:
         for key in sorted(store.keys):
             x = store.read_key(key)
             a = root.create_array(
-                f"data/{key}", shape=x.shape, dtype=x.dtype, chunks=_chunks(x.shape, x.dtype), compressors=_compressor(x.dtype)
+                f"data/{key}",
+                shape=x.shape,
+                dtype=x.dtype,
+                chunks=_chunks(x.shape, x.dtype),
+                compressors=_compressor(x.dtype),
             )
             a[:] = x
-        root.create_array("meta/episode_ends", shape=ends.shape, dtype="int64", chunks=ends.shape, compressors=None)[:] = ends
+        root.create_array("meta/episode_ends", shape=ends.shape, dtype="int64", chunks=ends.shape, compressors=None)[
+            :
+        ] = ends
         frames = store.first_frames()
         if frames is not None:
             f = root.create_array(
