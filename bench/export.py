@@ -32,11 +32,11 @@ from seil_core.store import TrajectoryStore, import_replay_buffer  # noqa: E402
 IMPORTS = {"lerobot": import_lerobot, "replay": import_replay_buffer}
 
 
-def timed(fn, repeats: int) -> float:
+def timed(repeats: int, fn, *args) -> float:
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fn()
+        fn(*args)
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
 
@@ -62,11 +62,12 @@ def main() -> None:
                 ext = {"robomimic": ".hdf5", "replay": ".zarr"}.get(fmt, "")
                 out = root / f"{mode}-{fmt}{ext}"
                 row = {"pool": mode, "format": fmt, "steps": steps}
-                row["export_s_per_1k"] = timed(lambda: export_store(pool, fmt, out), args.repeats) / steps * 1000
-                row["bytes"] = sum(f.stat().st_size for f in out.rglob("*") if f.is_file()) if out.is_dir() else out.stat().st_size
+                row["export_s_per_1k"] = timed(args.repeats, export_store, pool, fmt, out) / steps * 1000
+                files = [f for f in out.rglob("*") if f.is_file()] if out.is_dir() else [out]
+                row["bytes"] = sum(f.stat().st_size for f in files)
                 if fmt in IMPORTS:
                     back = root / f"{mode}-{fmt}-back.zarr"
-                    row["import_s_per_1k"] = timed(lambda: IMPORTS[fmt](out, back), args.repeats) / steps * 1000
+                    row["import_s_per_1k"] = timed(args.repeats, IMPORTS[fmt], out, back) / steps * 1000
                 rows.append(row)
                 imp = f"  import {row['import_s_per_1k']:.3f} s" if "import_s_per_1k" in row else ""
                 print(
