@@ -507,11 +507,40 @@ def rollout(
     )
 
 
+def _variant_help() -> str:
+    from envs.variants import KINDS
+
+    kinds = "; ".join(f"{k if k.startswith('temp') else k + ('_*' if k == 'with' else '')}: {text}" for k, text in KINDS.items())
+    return (
+        "A LIBERO-PRO perturbed suite instead of the official one: the variant's BDDL files, its own official "
+        f"initial states, LIBERO's success check (`seil variants --suite S` lists a suite's). {kinds}. A variant "
+        "the policy cannot be scored on (a new task, a paraphrase the policy never reads, an object the state "
+        "observation has no slot for) is refused with the reason."
+    )
+
+
+@app.command("variants")
+def variants_cmd(
+    suite: str = typer.Option(..., help=SUITE_HELP),
+    obs: str = typer.Option("state", help="The policy's observations: 'state' or 'rgb' (what it can be scored on)."),
+) -> None:
+    """The suite's LIBERO-PRO variants: what each changes (from the package's BDDL files) and whether a
+    policy of this project observing OBS can be scored on it, or why not."""
+    from envs.variants import describe, skip_reason, variant_names
+
+    with reported(ValueError):
+        for name in variant_names(suite):
+            why = skip_reason(suite, name, obs)
+            typer.echo(f"{name}: {describe(suite, name)}")
+            typer.echo(f"    {obs} policy: {'scored' if why is None else 'skipped: ' + why}")
+
+
 @app.command("eval")
 def eval_(
     policy: str = typer.Option(..., help=POLICY_HELP),
     ema: bool = typer.Option(False, "--ema", help="Evaluate the checkpoint's EMA weights (M_aug)."),
     suite: str = typer.Option(..., help=SUITE_HELP),
+    variant: str | None = typer.Option(None, help=_variant_help()),
     tasks: str | None = typer.Option(None, help=TASKS_HELP),
     episodes: int = typer.Option(
         50, min=1, help="Episodes per task; episode j starts from official initial state j (LIBERO: 50)."
@@ -529,7 +558,8 @@ def eval_(
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
     sim: str = sim_option(),
 ) -> None:
-    """Success rate per task and mean, by LIBERO's protocol (official initial states)."""
+    """Success rate per task and mean, by LIBERO's protocol (official initial states; with --variant, a
+    LIBERO-PRO perturbed suite's)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -537,29 +567,38 @@ def eval_(
     from seil_core.rollout import progress_bar
 
     eaug_magnitude = eaug_magnitude_of(eaug_magnitude, perturb, "--perturb")
+    if variant is not None and eaug_magnitude > 0:
+        fail(
+            f"--variant {variant} evaluates on LIBERO-PRO's own initial states; --eaug-magnitude is not combined "
+            "with it (drop one)",
+            BAD_INPUT,
+        )
     if out and Path(out).exists() and not overwrite:
         fail(FileExistsError(f"{out}: already exists (pass --overwrite to replace it)"))
     if videos and video_dir is None:
         video_dir = str(Path(out).with_suffix("")) + "-videos" if out else "eval-videos"
+    common = dict(
+        ema=ema,
+        tasks=parse_tasks(tasks),
+        episodes=episodes,
+        workers=workers,
+        videos=videos,
+        video_dir=video_dir,
+        seed=seed,
+        horizon=horizon,
+        sim=sim,
+    )
     with reported(ValueError, RuntimeError):
         with progress_bar(f"eval {'EMA' if ema else policy if policy == 'expert' else 'base'}") as bar:
-            results = evaluate(
-                policy,
-                suite,
-                ema=ema,
-                tasks=parse_tasks(tasks),
-                episodes=episodes,
-                eaug=_eaug(eaug_magnitude),
-                workers=workers,
-                videos=videos,
-                video_dir=video_dir,
-                seed=seed,
-                horizon=horizon,
-                progress=bar,
-                sim=sim,
-            )
+            if variant is None:
+                results = evaluate(policy, suite, eaug=_eaug(eaug_magnitude), progress=bar, **common)
+            else:
+                from seil_core.robustness import evaluate_variant
+
+                results = evaluate_variant(policy, suite, variant, progress=bar, **common)
+    where = suite if variant is None else f"{suite}_{variant}"
     table = Table(
-        title=f"{results['policy']} on {suite} ({results['initial_states']} initial states)", title_justify="left"
+        title=f"{results['policy']} on {where} ({results['initial_states']} initial states)", title_justify="left"
     )
     for col in ("task", "name", "success", "SR %", "failures"):
         table.add_column(col, justify="left" if col in ("name", "failures") else "right")
@@ -573,6 +612,8 @@ def eval_(
         )
     table.add_row("", "mean", "", f"{100 * results['mean_success_rate']:.1f}", "")
     Console().print(table)
+    for index, why in (results.get("tasks_skipped") or {}).items():
+        typer.echo(f"task {index} not scored: {why}")
     if out:
         write_results(results, out)
         typer.echo(f"wrote {out}")

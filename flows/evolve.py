@@ -230,6 +230,7 @@ def _round(
 
     per_task = per_task_of("official")
     per_task_perturbed = per_task_of("perturbed") if sr_perturbed else None
+    robustness = _robustness(cfg, rd, round_index, policy, index, note)
     history = [*history, sr["base"]]
     stop = round_index >= cfg.evolution.rounds or saturated(history, cfg.evolution.patience)
     next_pool = selected = None
@@ -288,6 +289,11 @@ def _round(
         )
         + ("" if next_pool is None else f"  pool -> {next_pool.info.get('episodes')} episodes")
     )
+    if robustness is not None:
+        say(f"round {round_index} robustness: {describe_robustness(robustness)}")
+        if round_index == 0:  # the same every round; said once, recorded in every round's record
+            for variant, why in robustness["robustness_skipped"].items():
+                say(f"robustness: {variant} skipped: {why}")
     if selected is not None:
         say(f"round {round_index} harvest: {describe_harvest(selected.info)}")
     return {
@@ -298,11 +304,52 @@ def _round(
         "success_rate_perturbed": sr_perturbed,
         "per_task": per_task,
         "per_task_perturbed": per_task_perturbed,
+        **({} if robustness is None else robustness),
         "pool": next_pool,
         "policy": policy,
         "stopped": stop,
         "stages": stages,
     }
+
+
+def _robustness(cfg: RunConfig, rd: Path, round_index: int, policy: Artifact, index, note) -> dict | None:
+    """The round's robustness view (`robustness.variants`), base and EMA side by side: the round
+    record's `success_rate_robustness` ({variant: {model: rate}}), `per_task_robustness` and
+    `robustness_skipped` ({variant: why}); None when the view is off."""
+    if not cfg.robustness.variants:
+        return None
+    futures = {
+        m: run_stage(
+            "evaluate-robustness",
+            cfg,
+            rd / f"robustness-{m}.json",
+            label=f"evaluate-robustness-{m} r{round_index}",
+            params={"model": m, "round": round_index},
+            inputs={"policy": policy},
+            index=index,
+        )
+        for m in MODELS
+    }
+    infos = {m: note(f"evaluate-robustness-{m}", *_result(f)).info for m, f in futures.items()}
+    results = {m: json.loads((rd / f"robustness-{m}.json").read_text()) for m in MODELS}
+    variants = list(infos["base"]["variants"])
+    return {
+        "success_rate_robustness": {v: {m: infos[m]["variants"][v] for m in MODELS} for v in variants},
+        "per_task_robustness": {
+            v: {m: {t["task_name"]: t["success_rate"] for t in results[m]["variants"][v]["tasks"]} for m in MODELS}
+            for v in variants
+        },
+        "robustness_skipped": infos["base"]["skipped"],
+    }
+
+
+def describe_robustness(record: dict[str, Any]) -> str:
+    """A round's robustness view in one line: base and EMA per variant, then the skipped ones."""
+    rates = "; ".join(
+        f"{v} base {sr['base']:.1%} EMA {sr['ema']:.1%}" for v, sr in record["success_rate_robustness"].items()
+    )
+    skipped = ", ".join(record["robustness_skipped"])
+    return (rates or "no variant scored") + (f"  (skipped: {skipped})" if skipped else "")
 
 
 @flow(name="seil-evolve", flow_run_name="evolve-{name}", log_prints=True)

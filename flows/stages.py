@@ -244,6 +244,32 @@ def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int
     return {view: round_sr(r["mean_success_rate"]) for view, r in result.items()}
 
 
+def robustness_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int) -> dict:
+    """The robustness view (`robustness.variants`): LIBERO's protocol on each LIBERO-PRO variant's
+    own initial states; a variant the suite lacks or the policy cannot be scored on is skipped,
+    with the reason in the output and the info."""
+    from seil_core.robustness import evaluate_variants
+
+    result = evaluate_variants(
+        _checkpoint(policy),
+        cfg.suite,
+        cfg.robustness.variants,
+        ema=model == "ema",
+        tasks=cfg.tasks,
+        episodes=cfg.robustness.episodes,
+        workers=_side_by_side_workers(cfg),
+        seed=cfg.seed,
+        horizon=cfg.horizon,
+        progress=lambda variant: _progress("episodes", variant),
+        sim=cfg.sim,
+    )
+    write_json(out, result)
+    return {
+        "variants": {v: round_sr(r["mean_success_rate"]) for v, r in result["variants"].items()},
+        "skipped": result["skipped"],
+    }
+
+
 def round_sr(x: float) -> float:
     return float(f"{x:.4f}")
 
@@ -330,6 +356,7 @@ STAGES = {
         Stage("select", "store", select_body, ("seed",), ("selection",)),
         Stage("merge-pool", "store", merge_body, (), ()),
         Stage("evaluate", "json", eval_body, _SIM, ("eval",)),
+        Stage("evaluate-robustness", "json", robustness_body, _SIM, ("robustness",)),
     ]
 }
 

@@ -14,6 +14,7 @@ stage's knobs live in one section, and a stage's cache key takes the dumps of it
     selector   the trajectory selector (on/off, input variant, epochs, held-out demos, pretrained encoder)
     selection  how many recorded demos per task join the pool, and in which order
     eval       evaluation episodes per task and the perturbed view
+    robustness LIBERO-PRO's perturbed suites evaluated at every round (off by default)
 
 Files written before the sections (flat fields: `shots`, `k`, `eval_episodes`, ...) still load: each
 flat field is moved to its section, and `from_yaml` warns naming the file and the new names.
@@ -279,6 +280,37 @@ class EvalSection(Section):
     )
 
 
+class RobustnessSection(Section):
+    """The robustness view: the base and EMA models of every round evaluated on LIBERO-PRO's
+    perturbed suites (envs/variants.py, seil_core/robustness.py), on each variant's own initial states."""
+
+    variants: list[str] = pydantic.Field(
+        [],
+        description="LIBERO-PRO variants of the run's suite (swap, object, temp_x0.1, with_mug, ...; 'all': every "
+        "one the suite has); empty: off. A name the suite lacks, or a variant the policy cannot be scored on "
+        "(a new task, a paraphrase, an object the state observation has no slot for), is skipped with the reason.",
+    )
+    episodes: int = pydantic.Field(
+        10, ge=1, le=50, description="Episodes per task and variant, on the variant's initial states 0, 1, ..."
+    )
+
+    @pydantic.field_validator("variants")
+    @classmethod
+    def _known_variants(cls, v: list[str]) -> list[str]:
+        if not v:
+            return v
+        from envs.variants import all_variant_names
+
+        known = sorted({n for names in all_variant_names().values() for n in names})
+        bad = [n for n in v if n != "all" and n not in known]
+        if bad:
+            raise ValueError(f"unknown LIBERO-PRO variant {', '.join(map(repr, bad))}; known: all, {', '.join(known)}")
+        dupes = sorted({n for n in v if v.count(n) > 1})
+        if dupes:
+            raise ValueError(f"variant given twice: {', '.join(dupes)}")
+        return v
+
+
 SECTIONS: dict[str, type[Section]] = {
     "demos": DemosSection,
     "policy": PolicySection,
@@ -287,6 +319,7 @@ SECTIONS: dict[str, type[Section]] = {
     "selector": SelectorSection,
     "selection": SelectionSection,
     "eval": EvalSection,
+    "robustness": RobustnessSection,
 }
 
 # Flat field of the configs written before the sections -> (section, field).
@@ -344,6 +377,7 @@ class RunConfig(pydantic.BaseModel):
     selector: SelectorSection = SelectorSection()
     selection: SelectionSection = SelectionSection()
     eval: EvalSection = EvalSection()
+    robustness: RobustnessSection = RobustnessSection()
 
     @pydantic.model_validator(mode="before")
     @classmethod
