@@ -25,6 +25,7 @@ COMMANDS = [
     ["export"],
     ["rollout"],
     ["eval"],
+    ["variants"],
     ["demos"],
     ["import-libero"],
     ["evolve"],

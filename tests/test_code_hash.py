@@ -257,8 +257,8 @@ def _insert_comment(f: Path, function: str) -> None:
     [
         ("eval_body", {"evaluate"}),
         ("demos_body", {"expert-demos"}),
-        ("_checkpoint", {"record", "evaluate", "train-policy"}),  # a helper three bodies call
-        ("round_sr", {"evaluate", "train-policy", "select"}),
+        ("_checkpoint", {"record", "evaluate", "train-policy", "evaluate-robustness"}),  # a helper four bodies call
+        ("round_sr", {"evaluate", "train-policy", "select", "evaluate-robustness"}),
         ("say", set()),  # flows/stages.py code no body runs
         ("stage_task", set()),
     ],

@@ -157,6 +157,8 @@ def test_stage_keys_take_their_sections():
         "rollout.eaug_first_round": False,
         "selector.holdout_per_task": 1,
         "selector.pretrained_path": "/weights/resnet18.pth",
+        "robustness.variants": ["swap"],
+        "robustness.episodes": 3,
     }
     users = {
         "demos.shots": {"expert-demos"},
@@ -169,8 +171,8 @@ def test_stage_keys_take_their_sections():
         "rollout.maug": set(),
         "evolution.rounds": set(),
         "workers": set(),
-        "horizon": {"record", "evaluate"},
-        "sim": {"expert-demos", "record", "evaluate"},
+        "horizon": {"record", "evaluate", "evaluate-robustness"},
+        "sim": {"expert-demos", "record", "evaluate", "evaluate-robustness"},
         "policy.steps_per_episode": {"train-policy"},
         "policy.max_train_steps": {"train-policy"},
         # the mix, the E_aug schedule and fine-tuning pick stages, their `scenes` and inputs (in their keys)
@@ -181,6 +183,8 @@ def test_stage_keys_take_their_sections():
         "rollout.eaug_first_round": set(),
         "selector.holdout_per_task": {"train-selector"},
         "selector.pretrained_path": {"train-selector"},
+        "robustness.variants": {"evaluate-robustness"},
+        "robustness.episodes": {"evaluate-robustness"},
     }
     for dotted, value in changes.items():
         if "." in dotted:

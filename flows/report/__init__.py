@@ -17,14 +17,16 @@ disagrees (seil_core/stats.py holds the statistics).
 
 Modules: `summary` (one run's summary.json: views, rounds, stages), `publish` (a run's own record),
 `runs` (reading runs and sweeps back), `episodes` (a run's per-episode evaluation records),
-`tables` (the cells), `orderings` (the paper's orderings checked), `render` (report.md and the
-CSVs), `plots` (Figure 3's SR per round). Every name is re-exported here.
+`tables` (the cells), `orderings` (the paper's orderings checked), `robustness` (the LIBERO-PRO
+variants' tables), `render` (report.md and the CSVs), `plots` (Figure 3's SR per round). Every name
+is re-exported here.
 """
 
 from .episodes import Episodes, episodes
 from .orderings import NOT_CHECKED, ORDERINGS, check, orderings
 from .plots import plot, plot_name, plot_sr, write_plots
 from .publish import markdown, publish
+from .robustness import robustness_markdown, variants_measured
 from .render import (
     _cell_text,
     _md_table,

@@ -6,7 +6,10 @@ where a summary.json holds them, else the evaluation JSON the round's evaluate s
 wrote it: then relative to the run_dir the summary recorded), else round-NNN/eval-<model>.json in
 the run folder. Its `<view>.episodes` list is the view's records (seil_core/evaluate.py: one row
 per episode with task_index, episode, init_state_index, seed, eaug_offsets, success, lost).
-Where none of these holds them, `episodes` says why instead of guessing.
+Where none of these holds them, `episodes` says why instead of guessing. A robustness view
+(`summary.ROBUSTNESS` + variant) reads the round's robustness JSON the same way (the
+`evaluate-robustness-<model>` stage's path, else round-NNN/robustness-<model>.json):
+`variants.<variant>.episodes`.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from .runs import Run, shown_path
-from .summary import LAST
+from .summary import LAST, ROBUSTNESS
 
 
 @dataclass(frozen=True)
@@ -53,13 +56,23 @@ def _read(path: str, mtime_ns: int, size: int) -> dict | None:
     return data if isinstance(data, dict) else None
 
 
-def _eval_paths(run: Run, record: dict, model: str) -> list[Path]:
-    stage = (record.get("stages") or {}).get(f"evaluate-{model}") or {}
+def _eval_paths(run: Run, record: dict, model: str, robustness: bool = False) -> list[Path]:
+    stage_name = f"evaluate-robustness-{model}" if robustness else f"evaluate-{model}"
+    file = f"robustness-{model}.json" if robustness else f"eval-{model}.json"
+    stage = (record.get("stages") or {}).get(stage_name) or {}
     paths = []
     if stage.get("path"):
         paths.append(run.folder / shown_path(stage["path"], run.folder, run.summary.get("run_dir")))
-    paths.append(run.folder / f"round-{int(record['round']):03d}" / f"eval-{model}.json")
+    paths.append(run.folder / f"round-{int(record['round']):03d}" / file)
     return list(dict.fromkeys(paths))
+
+
+def _view_rows(data: dict | None, view: str):
+    """The per-episode rows of `view` in an evaluation JSON: `<view>.episodes`, or for a robustness
+    view (`ROBUSTNESS` + variant) `variants.<variant>.episodes` of the robustness JSON."""
+    if view.startswith(ROBUSTNESS):
+        return (((data or {}).get("variants") or {}).get(view.removeprefix(ROBUSTNESS)) or {}).get("episodes")
+    return ((data or {}).get(view) or {}).get("episodes")
 
 
 def episodes(run: Run, view: str, model: str, round_: int | str) -> Episodes:
@@ -73,13 +86,15 @@ def episodes(run: Run, view: str, model: str, round_: int | str) -> Episodes:
     if isinstance(inline, list):
         return Episodes(inline)
     name = f"round {record['round']}"
-    for path in _eval_paths(run, record, model):
+    robustness = view.startswith(ROBUSTNESS)
+    paths = _eval_paths(run, record, model, robustness)
+    for path in paths:
         if not path.is_file():
             continue
         st = path.stat()
         data = _read(str(path), st.st_mtime_ns, st.st_size)
-        rows = ((data or {}).get(view) or {}).get("episodes")
+        rows = _view_rows(data, view)
         if isinstance(rows, list):
             return Episodes(rows)
         return Episodes(None, f"{name}: {path.name} holds no per-episode records of the {view} view")
-    return Episodes(None, f"{name}: no per-episode records (no eval-{model}.json in the run folder)")
+    return Episodes(None, f"{name}: no per-episode records (no {paths[-1].name} in the run folder)")

@@ -1,5 +1,6 @@
-"""Writing the report (`report`): report.md (Table I, the ablation, the orderings, per round,
-time per stage, missing runs), the CSVs with the same numbers, and the plots."""
+"""Writing the report (`report`): report.md (Table I, the ablation, the orderings, per round, the
+robustness view where runs measured it, time per stage, missing runs), the CSVs with the same
+numbers, and the plots."""
 
 from __future__ import annotations
 
@@ -11,11 +12,12 @@ from pathlib import Path
 from seil_core.artifacts import relative
 from seil_core.stats import VERDICTS, wilson
 
+from . import robustness
 from .episodes import episodes
 from .orderings import NOT_CHECKED, orderings
 from .plots import plot_name, write_plots
 from .runs import Run, Sweep, load, shown_path
-from .summary import LAST, METHODS, MODEL_TITLES, MODELS, VIEW_TITLES, VIEWS, stage_rows
+from .summary import LAST, METHODS, MODEL_TITLES, MODELS, ROBUSTNESS, VIEW_TITLES, VIEWS, stage_rows
 from .tables import (
     CSV_COLUMNS,
     HARVEST_COLUMNS,
@@ -148,6 +150,27 @@ def orderings_markdown(sweep: Sweep) -> list[str]:
         f"{counts['disagrees']} disagree" + (f", {counts[NOT_CHECKED]} not checked." if counts[NOT_CHECKED] else "."),
         "",
     ]
+    return lines + _md_table(ORDERING_HEADER, ordering_rows(found))
+
+
+ORDERING_HEADER = [
+    "claim",
+    "suite",
+    "shots",
+    "view",
+    "claimed better / worse (%)",
+    "per seed: better / worse (difference)",
+    "pairs (seeds)",
+    "difference, points [95% interval]",
+    "MDE, points: p_d 0.5 / observed",
+    "verdict",
+    "note",
+]
+
+
+def ordering_rows(found: list[dict]) -> list[list[str]]:
+    """The orderings table's rows (ORDERING_HEADER) of checked claims (`orderings.check` entries
+    with suite and shots); a robustness view shows as its variant's name."""
     rows = []
     for o in found:
         d = o["diff"]
@@ -167,23 +190,9 @@ def orderings_markdown(sweep: Sweep) -> list[str]:
                     else f"{100 * o['mde_observed']:.1f} (p_d {d.discordance:.2f})"
                 ),
             ]
-        rows.append([o["claim"], o["suite"], str(o["shots"]), o["view"], *cells, o["verdict"], _cell_text(o["note"])])
-    return lines + _md_table(
-        [
-            "claim",
-            "suite",
-            "shots",
-            "view",
-            "claimed better / worse (%)",
-            "per seed: better / worse (difference)",
-            "pairs (seeds)",
-            "difference, points [95% interval]",
-            "MDE, points: p_d 0.5 / observed",
-            "verdict",
-            "note",
-        ],
-        rows,
-    )
+        view = o["view"].removeprefix(ROBUSTNESS)
+        rows.append([o["claim"], o["suite"], str(o["shots"]), view, *cells, o["verdict"], _cell_text(o["note"])])
+    return rows
 
 
 def per_round_markdown(sweep: Sweep) -> list[str]:
@@ -316,7 +325,7 @@ def report_markdown(sweep: Sweep) -> str:
         "",
     ]
     lines += table1_markdown(sweep, cells) + ablation_markdown(sweep) + orderings_markdown(sweep)
-    lines += per_round_markdown(sweep)
+    lines += per_round_markdown(sweep) + robustness.robustness_markdown(sweep)
     lines += stages_markdown(sweep) + missing_markdown(sweep)
     return "\n".join(lines)
 
@@ -331,7 +340,8 @@ def _write_csv(path: Path, header: list[str], rows: Iterable[list]) -> None:
 def write_csvs(sweep: Sweep, out: Path) -> None:
     """table1.csv and ablation.csv (every (suite, shots, row), not only multi-row settings) hold the
     cells (CSV_COLUMNS: `Stat.csv`); orderings.csv the paper's orderings checked; rounds.csv every
-    run's success rates with their episode counts and Wilson intervals; stages.csv every stage of
+    run's success rates with their episode counts and Wilson intervals; robustness.csv, where a run
+    measured the robustness view, its cells per variant, round and model; stages.csv every stage of
     every run."""
     _write_csv(
         out / "table1.csv",
@@ -405,6 +415,9 @@ def write_csvs(sweep: Sweep, out: Path) -> None:
         ],
         [_ordering_csv(o) for o in orderings(sweep)],
     )
+    rows = robustness.csv_rows(sweep)
+    if rows:  # only where a run measured the view: older reports keep their files
+        _write_csv(out / "robustness.csv", robustness.CSV_HEADER, rows)
     _write_csv(
         out / "stages.csv",
         ["run", "round", "stage", "seconds", "cached", "reused"],

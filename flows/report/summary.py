@@ -12,6 +12,10 @@ VIEW_TITLES = {
 }
 MODEL_TITLES = {"base": "base model", "ema": "EMA model"}
 LAST = "last"  # a run's final round, whichever number it has (runs can stop early on saturation)
+# The robustness view's variants are views too, named ROBUSTNESS + variant ("libero-pro:swap"): not in
+# VIEWS (the main tables show the official and perturbed views), read by run_sr and `episodes` alike.
+ROBUSTNESS = "libero-pro:"
+ROBUSTNESS_KEY = "success_rate_robustness"  # a round record's {variant: {model: rate}}
 METHODS = {"baseline": 0, "SEIL": LAST}  # Table I: round 0 is the few-shot baseline
 
 
@@ -64,7 +68,10 @@ def run_sr(summary: dict, view: str, model: str, round_: int | str) -> float | N
         record = rounds[-1] if rounds else None
     else:
         record = next((r for r in rounds if r["round"] == round_), None)
-    measured = record.get(VIEWS[view]) if record else None
+    if view.startswith(ROBUSTNESS):
+        measured = ((record or {}).get(ROBUSTNESS_KEY) or {}).get(view.removeprefix(ROBUSTNESS))
+    else:
+        measured = record.get(VIEWS[view]) if record else None
     return measured[model] if measured else None
 
 
