@@ -9,9 +9,11 @@ as `seil eval --variant` (seil_core.robustness.variant_episode, the expert as th
 its program from the variant's goal predicates and reads the variant's scene); success is LIBERO's
 check, ever within the horizon (600). `--variants scored` (the default): the variants a state policy
 is scored on; `all`: every variant of the suite, with the others marked. Prints a markdown table
-(variant, scored for a state policy or why not, expert successes / episodes with the 95% Wilson
-interval, mean steps of the successes, the failed (task, initial state) pairs) headed by the command;
-the JSON holds the same and every episode.
+(variant, scored for a state policy or why not and which of its tasks not, expert successes /
+episodes with the 95% Wilson interval over every task and over the tasks a state policy is scored
+on, mean steps of the successes, the failed (task, initial state) pairs) headed by the command;
+the JSON holds the same and every episode. `--table FILE [--out FILE]` re-makes the table of such a
+JSON from its episodes with today's applicability (no episode runs).
 """
 
 from __future__ import annotations
@@ -27,12 +29,11 @@ import _setup  # noqa: F401  (first: the repository on sys.path, one thread per 
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from envs.variants import applicability, skip_reason, variant_names, variant_tasks
+    from envs.variants import skip_reason, variant_names, variant_tasks
     from envs.workers import Job
     from seil_core.actors import ActorSpec
     from seil_core.robustness import VariantEpisode, variant_pool
     from seil_core.rollout import EpisodeSpec
-    from seil_core.stats import wilson
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--suite", required=True)
@@ -41,7 +42,22 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--episodes", type=int, default=1, help="episodes per task: initial states 0..N-1")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", default=None)
+    p.add_argument(
+        "--table",
+        default=None,
+        help="re-make the table of a JSON this script wrote (its episodes, today's applicability); no episode runs",
+    )
     args = p.parse_args(argv)
+    if args.table:
+        with open(args.table) as f:
+            result = json.load(f)
+        result["variants"] = summarise(result["suite"], {r["variant"]: r["episodes_detail"] for r in result["variants"]})
+        result["markdown"] = markdown(result["command"], result["suite"], result["variants"])
+        print(result["markdown"])
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(result, f, indent=1)
+        return result
     command = "python bench/variants.py " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
     )
@@ -84,27 +100,10 @@ def main(argv: list[str] | None = None) -> dict:
     with variant_pool(args.workers) as pool:
         for _ in pool.map(jobs, progress):
             pass
-    rows = []
-    for v in names:
-        mine = {k: e for k, e in episodes.items() if k[0] == v}
-        k, n = sum(e["success"] for e in mine.values()), len(mine)
-        lo, hi = wilson(k, n) if n else (0.0, 0.0)
-        wins = [e["steps"] for e in mine.values() if e["success"]]
-        why = skip_reason(args.suite, v, "state")
-        rows.append(
-            {
-                "variant": v,
-                "state_policy": "scored" if why is None else f"skipped: {why}",
-                "tasks_unscored": {t: s.reason for t, s in applicability(args.suite, v, "state").items() if s},
-                "successes": k,
-                "episodes": n,
-                "rate": k / n if n else None,
-                "wilson": [lo, hi],
-                "mean_steps": sum(wins) / len(wins) if wins else None,
-                "failed": sorted([t, j] for (_, t, j), e in mine.items() if not e["success"]),
-                "episodes_detail": [{"task": t, "init_state": j, **e} for (_, t, j), e in sorted(mine.items())],
-            }
-        )
+    details = {
+        v: [{"task": t, "init_state": j, **e} for (name, t, j), e in sorted(episodes.items()) if name == v] for v in names
+    }
+    rows = summarise(args.suite, details)
     table = markdown(command, args.suite, rows)
     result = {
         "command": command,
@@ -125,22 +124,65 @@ def main(argv: list[str] | None = None) -> dict:
     return result
 
 
+def summarise(suite: str, details: dict[str, list[dict]]) -> list[dict]:
+    """Per variant: whether a state policy is scored on it (and which tasks not, why), the expert's
+    successes over every episode and over the tasks a state policy is scored on, with 95% Wilson
+    intervals, the mean steps of its successes and the failed (task, initial state) pairs."""
+    from envs.variants import applicability, skip_reason
+    from seil_core.stats import wilson
+
+    def rate(eps: list[dict]) -> dict:
+        k, n = sum(e["success"] for e in eps), len(eps)
+        return {"successes": k, "episodes": n, "rate": k / n if n else None, "wilson": list(wilson(k, n)) if n else None}
+
+    rows = []
+    for v, eps in details.items():
+        why = skip_reason(suite, v, "state")
+        unscored = {t: {"kind": s.kind, "reason": s.reason} for t, s in applicability(suite, v, "state").items() if s}
+        wins = [e["steps"] for e in eps if e["success"]]
+        rows.append(
+            {
+                "variant": v,
+                "state_policy": "scored" if why is None else f"skipped: {why}",
+                "tasks_unscored": unscored,
+                **rate(eps),
+                "scored_tasks": rate([e for e in eps if e["task"] not in unscored]),
+                "mean_steps": sum(wins) / len(wins) if wins else None,
+                "failed": [[e["task"], e["init_state"]] for e in eps if not e["success"]],
+                "episodes_detail": eps,
+            }
+        )
+    return rows
+
+
+def _rate_text(r: dict) -> str:
+    if not r["episodes"]:
+        return "-"
+    lo, hi = r["wilson"]
+    return f"{r['successes']}/{r['episodes']}: {100 * r['rate']:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
 def markdown(command: str, suite: str, rows: list[dict]) -> str:
     lines = [
         f"`{command}`",
         "",
-        f"| {suite} variant | state policy | expert success | rate [95% interval] | mean steps | failed (task/init) |",
+        f"| {suite} variant | state policy | expert, every task | expert, tasks a state policy is scored on | "
+        "mean steps | failed (task/init) |",
         "|---|---|---|---|---|---|",
     ]
     for r in rows:
-        scored = "scored" if r["state_policy"] == "scored" else "skipped (" + r["state_policy"].rsplit("(", 1)[-1]
-        if r["episodes"]:
-            rate = f"{100 * r['rate']:.0f}% [{100 * r['wilson'][0]:.0f}, {100 * r['wilson'][1]:.0f}]"
+        if r["state_policy"] != "scored":
+            scored = "skipped (" + r["state_policy"].rsplit("(", 1)[-1]
+        elif r["tasks_unscored"]:
+            kinds = sorted({why["kind"] for why in r["tasks_unscored"].values()})
+            scored = f"scored; not tasks {', '.join(map(str, r['tasks_unscored']))} ({'; '.join(kinds)})"
         else:
-            rate = "-"
+            scored = "scored"
         steps = f"{r['mean_steps']:.0f}" if r["mean_steps"] is not None else "-"
         failed = ", ".join(f"{t}/{j}" for t, j in r["failed"]) or "-"
-        lines.append(f"| {r['variant']} | {scored} | {r['successes']}/{r['episodes']} | {rate} | {steps} | {failed} |")
+        lines.append(
+            f"| {r['variant']} | {scored} | {_rate_text(r)} | {_rate_text(r['scored_tasks'])} | {steps} | {failed} |"
+        )
     return "\n".join(lines)
 
 

@@ -48,7 +48,8 @@ KINDS: dict[str, str] = {
     "lan": "only the instruction text in the BDDL, paraphrased (scene and goal unchanged)",
     "task": "a new goal in the same scene: another object of the scene is the target",
     "temp_x": "the target object's start region translated along x, 7 cm per 0.1 of the name (libero_object "
-    "only); an object whose region it would overlap is parked 10 m away, out of the scene",
+    "only); an object whose region it would overlap is parked 10 m away, out of the scene (in a few tasks "
+    "the basket: those cannot be done)",
     "temp_y": "the same along y",
     "with": "one added object, a distractor (mug, stick, box, book, milk), in the base task's scene (a few "
     "folders also move a start region); same goal",
@@ -225,7 +226,11 @@ class TaskDiff:
     replaced: tuple[tuple[str, str], ...]  # (base goal entity, variant entity) replaced by a new model
     retargeted: tuple[tuple[str, str], ...]  # (base goal entity, variant entity) already in the base scene
     added: tuple[str, ...]  # object instances the variant's scene has beyond the base's
+    parked: tuple[str, ...]  # objects that start in a region PARKED m or more away: out of the scene
     n_goal_entities: int  # of the variant's goal
+
+
+PARKED = 5.0  # m: a region this far out is off the table (temp_*: an object moved out of the way)
 
 
 def _instances(p: dict) -> list[str]:
@@ -255,6 +260,8 @@ def task_diff(suite: str, variant: str, task: int | str) -> TaskDiff:
     def placements(p: dict) -> set[tuple]:
         return {tuple(x) for x in p["initial_state"] if all(e in common for e in x[1:])}
 
+    far = {r for r, spec in v["regions"].items() if any(abs(x) >= PARKED for rng in spec["ranges"] for x in rng)}
+    parked = tuple(sorted({p[1] for p in v["initial_state"] if len(p) == 3 and p[2] in far}))
     return TaskDiff(
         task_index=base_spec.index,
         instruction=[w.lower() for w in b["language_instruction"]] != [w.lower() for w in v["language_instruction"]],
@@ -263,6 +270,7 @@ def task_diff(suite: str, variant: str, task: int | str) -> TaskDiff:
         replaced=replaced,
         retargeted=retargeted,
         added=added,
+        parked=parked,
         n_goal_entities=len(v_goal),
     )
 
@@ -288,7 +296,14 @@ class Skip:
     reason: str
 
 
-SKIP_KINDS = ("new task", "added object", "too many goal entities", "instruction only", "no initial states")
+SKIP_KINDS = (
+    "new task",
+    "goal object out of the scene",
+    "added object",
+    "too many goal entities",
+    "instruction only",
+    "no initial states",
+)
 
 
 def task_applicability(suite: str, variant: str, task: int | str, obs: str) -> Skip | None:
@@ -304,6 +319,13 @@ def task_applicability(suite: str, variant: str, task: int | str, obs: str) -> S
             "new task",
             f"a new task: the goal names {now} where the base task's names {was} (\"{vt.instruction}\"); the "
             "policy is told its task by name, the base task's, so it would be scored on a goal it was never given",
+        )
+    gone = _parked_goal(vt, d)
+    if gone:
+        return Skip(
+            "goal object out of the scene",
+            f"the goal's {', '.join(gone)} starts {PARKED:.0f}+ m away, parked out of the scene (LIBERO-PRO moved "
+            "its start region there to make room for the translated target): the task cannot be done",
         )
     if d.added and obs == "state":
         return Skip(
@@ -326,6 +348,14 @@ def task_applicability(suite: str, variant: str, task: int | str, obs: str) -> S
     if vt.spec.n_init_states == 0:
         return Skip("no initial states", f"the variant ships no initial states for this task ({vt.init_file})")
     return None
+
+
+def _parked_goal(vt: VariantTask, d: TaskDiff) -> list[str]:
+    """The parked objects the goal names (itself, or a region of it: basket_1_contain_region)."""
+    from envs.libero_env import _goal_entities
+
+    goal = _goal_entities(_parse(vt.spec.bddl_file)["goal_state"])
+    return [o for o in d.parked if any(e == o or e.startswith(o + "_") for e in goal)]
 
 
 def applicability(suite: str, variant: str, obs: str) -> dict[int, Skip | None]:
@@ -364,9 +394,14 @@ def describe(suite: str, variant: str) -> str:
             f"start regions moved by {'/'.join(map(str, near))} cm"
             + (f" (the target object's by {'/'.join(map(str, target))} cm)" if target else "")
         )
-    parked = sum(1 for d in diffs for r, x in _shifts(suite, variant, d) if x >= PARKED)
+    parked = [d for d in diffs if d.parked]
     if parked:
-        parts.append(f"another object's region moved {PARKED:.0f}+ m away, out of the scene, in {parked} tasks")
+        goal = {d.task_index: _parked_goal(variant_task(suite, variant, d.task_index), d) for d in parked}
+        goal = {t: objects for t, objects in goal.items() if objects}
+        parts.append(
+            f"an object parked {PARKED:.0f}+ m away, out of the scene, to make room in {len(parked)} tasks"
+            + (f" (the goal's {', '.join(sorted({o for g in goal.values() for o in g}))} in {len(goal)})" if goal else "")
+        )
     if any(d.initial for d in diffs) and not moved:
         parts.append("initial placements of objects exchanged")
     if any(d.replaced for d in diffs):
@@ -378,9 +413,6 @@ def describe(suite: str, variant: str) -> str:
     n = [t.spec.n_init_states for t in variant_tasks(suite, variant)]
     parts.append(f"initial states per task: {min(n)}" + ("" if min(n) == max(n) else f"-{max(n)}"))
     return "; ".join(parts)
-
-
-PARKED = 5.0  # m: a region moved this far is off the table (temp_*: an object moved out of the way)
 
 
 def _shifts(suite: str, variant: str, d: TaskDiff) -> list[tuple[str, float]]:

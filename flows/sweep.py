@@ -292,7 +292,7 @@ def committed(
 
 # what `seil report` reads of a run, and its manifest of initial states (seil_core/manifest.py:
 # which state every demo, rollout and evaluation episode started from)
-RECORDS = ("summary.json", "config.yaml", "round-*/eval-*.json", "init_states.json")
+RECORDS = ("summary.json", "config.yaml", "round-*/eval-*.json", "round-*/robustness-*.json", "init_states.json")
 
 
 def collect(name: str, root: str | Path = "artifacts", results: str | Path = "results") -> dict[str, Any]:

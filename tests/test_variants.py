@@ -130,9 +130,13 @@ def test_which_variants_a_policy_can_be_scored_on():
     for obs in (state, rgb):
         assert "a new task" in obs["task"] and "cream_cheese_1" in obs["task"]
         assert "told its task by name" in obs["lan"] and "not a language test" in obs["lan"]
-    # temp_y0.5 ships no initial states for task 1: that task is left out, the variant is scored
+    # temp_y0.5 ships no initial states for task 1, and parks the basket 10 m away in tasks 2, 3, 5, 9
+    # to make room for the translated target: those tasks are left out, the variant is scored
     reasons = applicability("libero_object", "temp_y0.5", "state")
-    assert reasons[1].kind == "no initial states" and all(r is None for t, r in reasons.items() if t != 1)
+    assert reasons[1].kind == "no initial states"
+    assert {t for t, r in reasons.items() if r and r.kind == "goal object out of the scene"} == {2, 3, 5, 9}
+    assert "basket_1" in task_diff("libero_object", "temp_y0.5", 2).parked and "basket_1" in reasons[2].reason
+    assert [t for t, r in reasons.items() if r is None] == [0, 4, 6, 7, 8]
 
 
 @pytest.mark.slow
