@@ -7,24 +7,26 @@ two-episode studies, are no robustness benchmark and are not listed). What each 
 read from the files (a variant BDDL against the base one, `python -m envs.variants` prints the
 diff summary per task):
 
-  swap       the target object's initial region exchanged with another object's
+  swap       objects' start regions exchanged in pairs (one pair in libero_object/spatial)
   object     goal objects replaced by other models (mesh, size, colour), the goal over them
   lan        only the BDDL's instruction text, paraphrased
   task       a new goal in the same scene (another object of the scene is the target)
-  temp_x/y   start regions translated along x / y (7 cm per 0.1 of the name)
+  temp_x/y   the target's start region translated along x / y (7 cm per 0.1 of the name), an
+             object in the way parked 10 m away
   with_*     one added object (a distractor) in the base task's scene, same goal
 
-Every variant ships its own initial states (50 per task, one task of temp_y0.5 none), drawn anew
-even where the scene did not change (`lan`). A variant task keeps the base task's index and name,
-so a policy trained on the base suite is told the same task; its env (`make_variant`) is a
-`LiberoEnv` on the variant's BDDL whose official initial states are the variant's. Success is
-LIBERO's own check of the variant's goal predicates.
+Every variant ships its own initial states (50 per task, 10 in some with_* folders, none for a few
+tasks), drawn anew even where the scene did not change (`lan`). A variant task keeps the base
+task's index and name, so a policy trained on the base suite is told the same task; its env
+(`make_variant`) is a `LiberoEnv` on the variant's BDDL whose official initial states are the
+variant's. Success is LIBERO's own check of the variant's goal predicates.
 
 `applicability(suite, variant, obs)` says whether a policy of this project can be scored on a
 variant, and why not, from the BDDL diff: a new goal (`task`) or a paraphrase (`lan`) cannot reach
 a policy that is told its task by name; an added object (`with_*`) has no slot in the state
 observation (the BDDL goal entities' poses, envs/libero_env.py), so state policies cannot see it
-(camera policies can).
+(camera policies can); a task whose goal object is parked out of the scene (temp_y0.4/0.5) or that
+has no initial states cannot be done and is left out.
 
 Imports nothing heavy at module level (the CLI's help text reads `KINDS`).
 """
@@ -41,16 +43,15 @@ from envs.errors import SeilError
 
 # kind -> what it changes (read from the package's files; tests/test_variants.py checks each claim)
 KINDS: dict[str, str] = {
-    "swap": "two objects' start regions exchanged, one of them a goal object (libero_object: the target; "
-    "libero_spatial: the plate or the other bowl); same objects, same goal",
+    "swap": "objects' start regions exchanged in pairs (libero_object, libero_spatial: one pair, one of them "
+    "a goal object: the target, the plate; libero_goal, libero_10: one or two pairs); same objects, same goal",
     "object": "goal objects replaced by other models: a new mesh, size or colour (libero_object: e.g. "
     "bigger_alphabet_soup, red_basket; libero_spatial: black_bowl, yellow_plate), the goal over them",
     "lan": "only the instruction text in the BDDL, paraphrased (scene and goal unchanged)",
     "task": "a new goal in the same scene: another object of the scene is the target",
     "temp_x": "the target object's start region translated along x, 7 cm per 0.1 of the name (libero_object "
-    "only); an object whose region it would overlap is parked 10 m away, out of the scene (in a few tasks "
-    "the basket: those cannot be done)",
-    "temp_y": "the same along y",
+    "only); an object whose region it would overlap is parked 10 m away, out of the scene",
+    "temp_y": "the same along y (temp_y0.4 and temp_y0.5 park the basket in 1 and 4 tasks: those cannot be done)",
     "with": "one added object, a distractor (mug, stick, box, book, milk), in the base task's scene (a few "
     "folders also move a start region); same goal",
 }

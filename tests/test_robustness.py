@@ -100,17 +100,18 @@ horizon: 30
 workers: 2
 demos: {shots: 1}
 policy: {train_steps: 20}
-evolution: {rounds: 1}
-rollout: {per_model: 1, maug: false}
+evolution: {rounds: 0}
 selector: {enabled: false}
-selection: {k: 1}
 eval: {episodes: 1}
 robustness: {variants: [swap, with_mug], episodes: 2}
 """
 
 
 @pytest.mark.slow
-def test_a_tiny_run_evaluates_the_variants_every_round_and_reports_them(tmp_path):
+def test_a_tiny_run_evaluates_the_variants_and_reports_them(tmp_path):
+    """Round 0 of a run (every round runs the same stages; the report's round-against-round claim
+    is checked above on synthetic records): the evaluate-robustness stages of both models, their
+    records, the skipped variant said so, and `seil report` on the run folder."""
     (tmp_path / "tiny.yaml").write_text(TINY)
     env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING", "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-m", "flows.cli", "evolve", "--config", str(tmp_path / "tiny.yaml"), "--name", "tiny"]
@@ -120,25 +121,26 @@ def test_a_tiny_run_evaluates_the_variants_every_round_and_reports_them(tmp_path
     run_dir = tmp_path / "art" / "runs" / "tiny"
     summary = json.loads((run_dir / "summary.json").read_text())
     assert "evaluate-robustness" in summary["stage_codes"]
-    for k, record in enumerate(summary["rounds"]):
-        assert list(record["success_rate_robustness"]) == ["swap"], record
-        assert SKIPPED in record["robustness_skipped"]["with_mug"]
-        assert {"evaluate-robustness-base", "evaluate-robustness-ema"} <= set(record["stages"])
-        for model in ("base", "ema"):
-            result = json.loads((run_dir / f"round-{k:03d}" / f"robustness-{model}.json").read_text())
-            rows = result["variants"]["swap"]["episodes"]
-            assert [(e["task_index"], e["init_state_index"], e["init_source"]) for e in rows] == [
-                (0, 0, "libero-pro"),
-                (0, 1, "libero-pro"),
-            ]
-    assert len(summary["rounds"]) == 2
+    (record,) = summary["rounds"]
+    assert list(record["success_rate_robustness"]) == ["swap"], record
+    assert SKIPPED in record["robustness_skipped"]["with_mug"]
+    assert {"evaluate-robustness-base", "evaluate-robustness-ema"} <= set(record["stages"])
+    rows = {}
+    for model in ("base", "ema"):
+        result = json.loads((run_dir / "round-000" / f"robustness-{model}.json").read_text())
+        rows[model] = result["variants"]["swap"]["episodes"]
+        assert [(e["task_index"], e["init_state_index"], e["init_source"]) for e in rows[model]] == [
+            (0, 0, "libero-pro"),
+            (0, 1, "libero-pro"),
+        ]
+    from seil_core.stats import pair_outcomes
+
+    assert [len(x) for x in pair_outcomes(rows["base"], rows["ema"])] == [2, 2]  # the same variant states
     out = subprocess.run(
         [sys.executable, "-m", "flows.cli", "report", str(run_dir), "--out", str(tmp_path / "rep")],
         env=env, cwd=REPO, capture_output=True, text=True, timeout=300,
     )
     assert out.returncode == 0, out.stdout + out.stderr
     md = (tmp_path / "rep" / "report.md").read_text()
-    assert "| libero_object | swap | baseline |" in md and "| libero_object | swap | SEIL |" in md
-    claim = table_row(section(md, "### Robustness: SEIL > baseline per variant"), "SEIL > baseline")
-    assert claim[3] == "swap" and claim[6] == "2 (1)"
+    assert "| libero_object | swap | baseline |" in md and "| libero_object | with_mug |" in md
     assert (tmp_path / "rep" / "robustness.csv").is_file()

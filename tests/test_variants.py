@@ -87,6 +87,25 @@ def test_a_variant_task_names_its_own_files(suite, variant):
     assert variant_init_states("libero_object", "temp_y0.5", 1).shape[0] == 0  # the package ships none
 
 
+def _goal_of(vt) -> list[str]:
+    from envs.libero_env import _goal_entities
+    from envs.variants import _parse
+
+    return _goal_entities(_parse(vt.spec.bddl_file)["goal_state"])
+
+
+def _placements_changed(suite: str, vt) -> list[str]:
+    """The objects whose initial (on/in) predicate differs between the base task and the variant."""
+    from envs.suites import get_task
+    from envs.variants import _parse
+
+    b, v = (
+        {p[1]: tuple(p[2:]) for p in _parse(f)["initial_state"] if p[0] in ("on", "in")}
+        for f in (get_task(suite, vt.spec.index).bddl_file, vt.spec.bddl_file)
+    )
+    return sorted(o for o in b.keys() | v.keys() if b.get(o) != v.get(o))
+
+
 def test_each_kind_changes_what_its_files_change():
     """KINDS' claims, checked on the BDDL diff of every task of libero_object's and libero_spatial's
     variants."""
@@ -98,6 +117,8 @@ def test_each_kind_changes_what_its_files_change():
                 where = (suite, variant, vt.spec.index, d)
                 if variant == "swap":
                     assert d.initial and not (d.instruction or d.regions or d.replaced or d.retargeted or d.added), where
+                    moved = _placements_changed(suite, vt)
+                    assert len(moved) == 2 and len(set(moved) & set(_goal_of(vt))) == 1, (where, moved)
                 elif variant == "object":
                     assert d.replaced and not (d.retargeted or d.added or d.regions), where
                 elif variant == "lan":
@@ -162,28 +183,28 @@ def test_a_variant_env_loads_its_own_bddl_and_initial_states():
 
 
 @pytest.mark.slow
-def test_variant_evaluation_pairs_and_refuses(tmp_path):
+def test_a_variant_evaluation_runs_on_the_variants_states_and_refuses_what_it_cannot_score():
     from envs.placements import state_digest
     from seil_core.actors import ZeroActor
-    from seil_core.robustness import evaluate_variant, evaluate_variants, variant_pool
-    from seil_core.stats import pair_outcomes
+    from seil_core.robustness import evaluate_variant
 
     with pytest.raises(VariantError, match="has no slot"):
         evaluate_variant(ZeroActor, "libero_object", "with_mug", tasks=[0], episodes=1, horizon=2)
     with pytest.raises(VariantError, match="its variants: swap"):
         evaluate_variant(ZeroActor, "libero_object", "nope", tasks=[0], episodes=1, horizon=2)
-    with variant_pool(1) as pool:
-        kw = dict(tasks=[0], episodes=2, horizon=2, pool=pool)
-        a = evaluate_variant(ZeroActor, "libero_object", "swap", **kw)
-        b = evaluate_variant(ZeroActor, "libero_object", "swap", ema=True, **kw)
+    r = evaluate_variant(ZeroActor, "libero_object", "swap", tasks=[0], episodes=2, horizon=2, workers=1)
     states = variant_init_states("libero_object", "swap", 0)
-    assert [e["start_digest"] for e in a["episodes"]] == [state_digest(s) for s in states[:2]]
-    assert {e["init_source"] for e in a["episodes"]} == {"libero-pro"} and a["variant"] == "swap"
-    assert a["tasks"][0]["failures"] == {"horizon": 2} and a["mean_success_rate"] == 0.0
-    assert [len(x) for x in pair_outcomes(a["episodes"], b["episodes"])] == [2, 2]
-    both = evaluate_variants(ZeroActor, "libero_spatial", ["swap", "temp_x0.1", "with_mug"], tasks=[0], episodes=1, horizon=1, workers=1)
-    assert list(both["variants"]) == ["swap"]
-    assert "it exists for libero_object" in both["skipped"]["temp_x0.1"] and "has no slot" in both["skipped"]["with_mug"]
+    assert [e["start_digest"] for e in r["episodes"]] == [state_digest(s) for s in states[:2]]
+    assert {e["init_source"] for e in r["episodes"]} == {"libero-pro"} and r["variant"] == "swap"
+    assert r["tasks"][0]["failures"] == {"horizon": 2} and r["mean_success_rate"] == 0.0
+
+
+def test_a_runs_variant_list_is_expanded_per_suite():
+    from seil_core.robustness import expand
+
+    names, missing = expand("libero_spatial", ["swap", "temp_x0.1", "all"])
+    assert names == list(variant_names("libero_spatial")) and list(missing) == ["temp_x0.1"]
+    assert "it exists for libero_object" in missing["temp_x0.1"]
 
 
 def test_cli_refuses_an_unknown_variant_and_lists_the_suites():
