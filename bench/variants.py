@@ -51,7 +51,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.table:
         with open(args.table) as f:
             result = json.load(f)
-        result["variants"] = summarise(result["suite"], {r["variant"]: r["episodes_detail"] for r in result["variants"]})
+        result["variants"] = summarise(
+            result["suite"], {r["variant"]: r["episodes_detail"] for r in result["variants"]}
+        )
         result["markdown"] = markdown(result["command"], result["suite"], result["variants"])
         print(result["markdown"])
         if args.out:
@@ -101,7 +103,8 @@ def main(argv: list[str] | None = None) -> dict:
         for _ in pool.map(jobs, progress):
             pass
     details = {
-        v: [{"task": t, "init_state": j, **e} for (name, t, j), e in sorted(episodes.items()) if name == v] for v in names
+        v: [{"task": t, "init_state": j, **e} for (name, t, j), e in sorted(episodes.items()) if name == v]
+        for v in names
     }
     rows = summarise(args.suite, details)
     table = markdown(command, args.suite, rows)
@@ -133,7 +136,12 @@ def summarise(suite: str, details: dict[str, list[dict]]) -> list[dict]:
 
     def rate(eps: list[dict]) -> dict:
         k, n = sum(e["success"] for e in eps), len(eps)
-        return {"successes": k, "episodes": n, "rate": k / n if n else None, "wilson": list(wilson(k, n)) if n else None}
+        return {
+            "successes": k,
+            "episodes": n,
+            "rate": k / n if n else None,
+            "wilson": list(wilson(k, n)) if n else None,
+        }
 
     rows = []
     for v, eps in details.items():

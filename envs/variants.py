@@ -255,7 +255,9 @@ def task_diff(suite: str, variant: str, task: int | str) -> TaskDiff:
     # counts: every new object replaces one, e.g. libero_spatial_object's black_bowl_2.)
     gained = len(v_objects - b_objects) > len(b_objects - v_objects)
     added = tuple(sorted(v_objects - b_objects - {y for _, y in replaced})) if gained else ()
-    regions = tuple(sorted(r for r in set(b["regions"]) & set(v["regions"]) if _moved(b["regions"][r], v["regions"][r])))
+    regions = tuple(
+        sorted(r for r in set(b["regions"]) & set(v["regions"]) if _moved(b["regions"][r], v["regions"][r]))
+    )
     common = b_scene & (set(_instances(v)) | set(v["regions"]))
 
     def placements(p: dict) -> set[tuple]:
@@ -318,7 +320,7 @@ def task_applicability(suite: str, variant: str, task: int | str, obs: str) -> S
         (was, now), *_ = d.retargeted
         return Skip(
             "new task",
-            f"a new task: the goal names {now} where the base task's names {was} (\"{vt.instruction}\"); the "
+            f'a new task: the goal names {now} where the base task\'s names {was} ("{vt.instruction}"); the '
             "policy is told its task by name, the base task's, so it would be scored on a goal it was never given",
         )
     gone = _parked_goal(vt, d)
@@ -362,7 +364,9 @@ def _parked_goal(vt: VariantTask, d: TaskDiff) -> list[str]:
 def applicability(suite: str, variant: str, obs: str) -> dict[int, Skip | None]:
     """task index -> why the variant's version of it cannot be scored (None: it can)."""
     check_variant(suite, variant)
-    return {vt.spec.index: task_applicability(suite, variant, vt.spec.index, obs) for vt in variant_tasks(suite, variant)}
+    return {
+        vt.spec.index: task_applicability(suite, variant, vt.spec.index, obs) for vt in variant_tasks(suite, variant)
+    }
 
 
 def skip_reason(suite: str, variant: str, obs: str, tasks=None) -> str | None:
@@ -401,7 +405,11 @@ def describe(suite: str, variant: str) -> str:
         goal = {t: objects for t, objects in goal.items() if objects}
         parts.append(
             f"an object parked {PARKED:.0f}+ m away, out of the scene, to make room in {len(parked)} tasks"
-            + (f" (the goal's {', '.join(sorted({o for g in goal.values() for o in g}))} in {len(goal)})" if goal else "")
+            + (
+                f" (the goal's {', '.join(sorted({o for g in goal.values() for o in g}))} in {len(goal)})"
+                if goal
+                else ""
+            )
         )
     if any(d.initial for d in diffs) and not moved:
         parts.append("initial placements of objects exchanged")
@@ -459,7 +467,9 @@ def make_variant(
             f"{suite}_{variant} task {vt.spec.index}: {d.n_goal_entities} goal entities, more than the state "
             f"observation's {_state_slots(suite)} slots"
         )
-    env = make(suite, vt.spec, obs=obs, image_size=image_size, antialias=antialias, seed=seed, sim=sim, textures=textures)
+    env = make(
+        suite, vt.spec, obs=obs, image_size=image_size, antialias=antialias, seed=seed, sim=sim, textures=textures
+    )
     env._init_states = variant_init_states(suite, variant, task)  # LiberoEnv read the base task's
     env.variant = variant
     return env

@@ -510,7 +510,7 @@ def rollout(
 def _variant_help() -> str:
     from envs.variants import KINDS
 
-    kinds = "; ".join(f"{k if k.startswith('temp') else k + ('_*' if k == 'with' else '')}: {text}" for k, text in KINDS.items())
+    kinds = "; ".join(f"{ {'with': 'with_*'}.get(k, k) }: {text}" for k, text in KINDS.items())
     return (
         "A LIBERO-PRO perturbed suite instead of the official one: the variant's BDDL files, its own official "
         f"initial states, LIBERO's success check (`seil variants --suite S` lists a suite's). {kinds}. A variant "

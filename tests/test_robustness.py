@@ -77,7 +77,9 @@ def test_report_tables_the_robustness_view(tmp_path):
     assert f"| swap | 1 | {cell(26, 40, '60.0 / 70.0')} | {cell(26, 40, '60.0 / 70.0')} |" in per_round
     claim = table_row(section(md, "### Robustness: SEIL > baseline per variant"), "SEIL > baseline")
     assert claim[1:4] == ["libero_object", "1", "swap"] and claim[6] == "40 (2)" and claim[-2] == "agrees"
-    assert rob.startswith("## Robustness") and f"| libero_object | with_mug | {SKIPPED} |" in section(md, "### Variants not scored")
+    assert rob.startswith("## Robustness") and f"| libero_object | with_mug | {SKIPPED} |" in section(
+        md, "### Variants not scored"
+    )
     csv_rows = rows_of(tmp_path / "csv" / "robustness.csv")
     last = [r for r in csv_rows if r["round"] == "last" and r["model"] == "base"]
     assert [(r["variant"], r["successes"], r["episodes"]) for r in last] == [("swap", "26", "40")]
@@ -85,8 +87,14 @@ def test_report_tables_the_robustness_view(tmp_path):
 
 def test_a_runs_own_report_lists_the_variants():
     summary = {
-        "rounds": [{"round": 0, "success_rate": {"base": 0.5, "ema": 0.25}, "stages": {},
-                    "success_rate_robustness": {"swap": {"base": 0.1, "ema": 0.2}}}],
+        "rounds": [
+            {
+                "round": 0,
+                "success_rate": {"base": 0.5, "ema": 0.25},
+                "stages": {},
+                "success_rate_robustness": {"swap": {"base": 0.1, "ema": 0.2}},
+            }
+        ],
         "run_stages": {},
         "wall_seconds": 10.0,
     }
@@ -113,9 +121,16 @@ def test_a_tiny_run_evaluates_the_variants_and_reports_them(tmp_path):
     is checked above on synthetic records): the evaluate-robustness stages of both models, their
     records, the skipped variant said so, and `seil report` on the run folder."""
     (tmp_path / "tiny.yaml").write_text(TINY)
-    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING", "PYTHONPATH": str(REPO)}
+    env = {
+        **os.environ,
+        "PREFECT_HOME": prefect_home(tmp_path),
+        "PREFECT_LOGGING_LEVEL": "WARNING",
+        "PYTHONPATH": str(REPO),
+    }
     cmd = [sys.executable, "-m", "flows.cli", "evolve", "--config", str(tmp_path / "tiny.yaml"), "--name", "tiny"]
-    done = subprocess.run([*cmd, "--root", str(tmp_path / "art")], env=env, cwd=REPO, capture_output=True, text=True, timeout=900)
+    done = subprocess.run(
+        [*cmd, "--root", str(tmp_path / "art")], env=env, cwd=REPO, capture_output=True, text=True, timeout=900
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "round 0 robustness: swap base" in done.stdout and f"robustness: with_mug skipped: {SKIPPED}" in done.stdout
     run_dir = tmp_path / "art" / "runs" / "tiny"
@@ -138,7 +153,11 @@ def test_a_tiny_run_evaluates_the_variants_and_reports_them(tmp_path):
     assert [len(x) for x in pair_outcomes(rows["base"], rows["ema"])] == [2, 2]  # the same variant states
     out = subprocess.run(
         [sys.executable, "-m", "flows.cli", "report", str(run_dir), "--out", str(tmp_path / "rep")],
-        env=env, cwd=REPO, capture_output=True, text=True, timeout=300,
+        env=env,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert out.returncode == 0, out.stdout + out.stderr
     md = (tmp_path / "rep" / "report.md").read_text()

@@ -26,7 +26,6 @@ from .episodes import Episodes, episodes
 from .orderings import NOT_CHECKED, ORDERINGS, check, orderings
 from .plots import plot, plot_name, plot_sr, write_plots
 from .publish import markdown, publish
-from .robustness import robustness_markdown, variants_measured
 from .render import (
     _cell_text,
     _md_table,
@@ -42,6 +41,7 @@ from .render import (
     table1_markdown,
     write_csvs,
 )
+from .robustness import robustness_markdown, variants_measured
 from .runs import ReportError, Run, Sweep, _load_run, _load_sweep, _read_json, _run_folder, _sweep_run, load
 from .summary import (
     LAST,

@@ -16,7 +16,9 @@ def markdown(summary: dict) -> str:
     lines = ["| round | SR base | SR EMA |", "|---|---|---|"]
     for r in summary["rounds"]:
         lines.append(f"| {r['round']} | {100 * r['success_rate']['base']:.1f} | {100 * r['success_rate']['ema']:.1f} |")
-    robust = [(r["round"], v, sr) for r in summary["rounds"] for v, sr in (r.get("success_rate_robustness") or {}).items()]
+    robust = [
+        (r["round"], v, sr) for r in summary["rounds"] for v, sr in (r.get("success_rate_robustness") or {}).items()
+    ]
     if robust:
         lines += ["", "| round | LIBERO-PRO variant | SR base | SR EMA |", "|---|---|---|---|"]
         lines += [f"| {k} | {v} | {100 * sr['base']:.1f} | {100 * sr['ema']:.1f} |" for k, v, sr in robust]

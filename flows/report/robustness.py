@@ -107,7 +107,9 @@ def claims(sweep: Sweep) -> list[dict]:
         for v in variants_measured(list(runs.values())):
             seeds = sorted(s for s, r in runs.items() if _scored(r, v, 0) and _scored(r, v, LAST))
             if seeds:
-                out.append({"suite": suite, "shots": shots, **check("SEIL > baseline", seeds, runs, LAST, runs, 0, view(v))})
+                out.append(
+                    {"suite": suite, "shots": shots, **check("SEIL > baseline", seeds, runs, LAST, runs, 0, view(v))}
+                )
     return out
 
 
