@@ -2,6 +2,7 @@
 saturation; each `seil-round` is one resumable DAG:
 
     train-policy (+ EMA) -> evaluate base | evaluate EMA
+                         -> evaluate-robustness base | EMA  (with robustness.variants: LIBERO-PRO)
                          -> record base | record EMA   (E_aug, worker processes, side by side)
                          -> select (selector scores, k per task by the scheme) -> merge-pool
 
