@@ -417,6 +417,13 @@ def export_cmd(
         "ReplayBuffer, Zarr v2).",
     ),
     out: str = typer.Option(..., "--out", help="Where to write it (replaced if it exists)."),
+    states: bool = typer.Option(
+        False,
+        "--states",
+        help="robomimic only: re-simulate each episode from its recorded start and actions for demo/states "
+        "(the flattened MuJoCo state per step, to re-render); every step is checked against the recorded "
+        "observation. Needs the simulator, ~1 s per episode.",
+    ),
 ) -> None:
     """Export a store for other libraries' loaders: LeRobot, robomimic, diffusion_policy.
 
@@ -428,9 +435,15 @@ def export_cmd(
 
     from seil_core.export import export_store
 
+    if states and fmt != "robomimic":
+        fail(
+            f"--states is for --format robomimic (LeRobot and ReplayBuffer have no MuJoCo state), not {fmt!r}",
+            BAD_INPUT,
+        )
+    options = {"states": True, "progress": lambda d, n: typer.echo(f"re-simulated {d}/{n} episodes", err=True)}
     t0 = time.perf_counter()
     with reported(ValueError):
-        result = export_store(store, fmt, out)
+        result = export_store(store, fmt, out, **(options if states else {}))
     _report_export(result, time.perf_counter() - t0, "exported")
 
 

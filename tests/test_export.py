@@ -183,3 +183,47 @@ def test_commands(rgb, tmp_path):
     assert res.exit_code == 2 and "unknown export format" in res.output
     for command in ("export", "import-lerobot"):
         assert runner.invoke(app, [command, "--help"]).exit_code == 0
+
+
+@pytest.mark.slow
+def test_robomimic_states_are_re_simulated_and_restore_each_recorded_observation(tmp_path, monkeypatch):
+    """`--states`: a real scripted demo (fresh placement) re-simulated from its recorded start and
+    actions; resetting the env to demo/states[t] gives back the store's observation t, and a
+    replay from another start is refused instead of written."""
+    from envs.libero_env import make
+    from seil_core.demos import generate_demos
+    from seil_core.export import resim
+
+    demos = tmp_path / "demos.zarr"
+    generate_demos("libero_object", 1, demos, tasks=[0], workers=1, seed=3)
+    store = TrajectoryStore.open(demos)
+    ep = next(store.iter_episodes())
+    out = tmp_path / "demos.hdf5"
+    res = export_store(demos, "robomimic", out, states=True)
+    assert any("re-simulated" in n for n in res.notes), res.notes
+    with h5py.File(out) as f:
+        states = f["data/demo_0/states"][()]
+        deviation = float(f["data/demo_0"].attrs["states_max_obs_deviation"])
+    assert 0 <= deviation <= resim.ATOL
+    assert states.shape[0] == len(ep) and states.ndim == 2
+    env = make("libero_object", 0, obs="state", textures=False)
+    try:
+        for t in (0, len(ep) // 2, len(ep) - 1):
+            obs = env.reset_to(states[t])
+            for k in ("joint_states", "ee_states", "gripper_states", "object_states"):
+                # within the replay's recorded deviation (+ float32 rounding of a recomputed axis-angle)
+                tol = deviation + 1e-6
+                np.testing.assert_allclose(obs[k], ep.data[k][t], rtol=0, atol=tol, err_msg=f"{k} at step {t}")
+    finally:
+        env.close()
+
+    real = resim.reset_args
+
+    def elsewhere(meta, recording):
+        args = real(meta, recording)
+        return {**args, "placement": args["placement"] + 1}
+
+    monkeypatch.setattr(resim, "reset_args", elsewhere)
+    with pytest.raises(StoreError, match="start state is not the recorded one"):
+        export_store(demos, "robomimic", tmp_path / "wrong.hdf5", states=True)
+    assert not (tmp_path / "wrong.hdf5").exists()

@@ -19,11 +19,12 @@ from .robomimic import export_robomimic
 FORMATS = {"lerobot": export_lerobot, "robomimic": export_robomimic, "replay": export_replay}
 
 
-def export_store(store: str | Path, fmt: str, out: str | Path) -> ExportResult:
-    """Export the finished store at `store` in format `fmt` (one of FORMATS) to `out`."""
+def export_store(store: str | Path, fmt: str, out: str | Path, **options) -> ExportResult:
+    """Export the finished store at `store` in format `fmt` (one of FORMATS) to `out`; `options` go
+    to the format's exporter (robomimic: `states`, `progress`)."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; expected one of {sorted(FORMATS)}")
-    return FORMATS[fmt](store, out)
+    return FORMATS[fmt](store, out, **options)
 
 
 __all__ = [

@@ -11,7 +11,9 @@
       |   |-- next_obs/<key>  obs shifted by one step, the last repeated (robomimic loads it by default)
       |   |-- rewards    (T,) 1 at the last step of a successful episode, else 0 (sparse, as LIBERO's)
       |   |-- dones      (T,) 1 at the last step
-      |   `-- states     (T, S) flattened MuJoCo states, only if the store holds a 'states' key
+      |   `-- states     (T, S) flattened MuJoCo states [time, qpos, qvel]: with `states=True`, re-simulated
+      |                  from the episode's recorded start and actions, every step checked against the
+      |                  recorded observation (resim.py); or a 'states' key the store holds
       `-- mask/<filter>  demo names: expert, base, ema, success, failure, round_<k>, task_<i>
 
 robomimic's `SequenceDataset(hdf5_path, obs_keys, dataset_keys, filter_by_attribute=...)` reads it.
@@ -32,12 +34,19 @@ ENV_TYPE_ROBOSUITE = 1  # robomimic's EnvType.ROBOSUITE_TYPE: LIBERO's envs are 
 STATES_KEY = "states"  # a store key holding per-step flattened MuJoCo states, exported as demo/states
 
 
-def export_robomimic(store_path: str | Path, out: str | Path) -> ExportResult:
-    """Write the finished store at `store_path` as a robomimic HDF5 file at `out` (replaced if it exists)."""
+def export_robomimic(store_path: str | Path, out: str | Path, *, states: bool = False, progress=None) -> ExportResult:
+    """Write the finished store at `store_path` as a robomimic HDF5 file at `out` (replaced if it
+    exists). `states`: re-simulate every episode for `demo/states` (the simulator, ~1 s per episode;
+    `progress(done, total)` after each)."""
     import h5py
 
     store = open_source(store_path)
     metas = store.metas()
+    simulated, worst = None, []
+    if states and STATES_KEY not in store.keys:
+        from .resim import simulate_states
+
+        simulated, worst = simulate_states(store_path, store, progress)
     obs_keys = sorted(k for k in store.keys if k not in ("action", STATES_KEY))
     suites = sorted({m.extra.get("suite", "") for m in metas} - {""})
     tasks = {m.task_index: {"task_name": m.task_name, "instruction": m.instruction} for m in metas}
@@ -70,6 +79,9 @@ def export_robomimic(store_path: str | Path, out: str | Path) -> ExportResult:
             g.create_dataset("actions", data=ep.data["action"])
             if STATES_KEY in ep.data:
                 g.create_dataset("states", data=ep.data[STATES_KEY])
+            elif simulated is not None:
+                g.create_dataset("states", data=simulated[i])
+                g.attrs["states_max_obs_deviation"] = worst[i]
             rewards = np.zeros(T, np.float64)
             rewards[-1] = float(ep.meta.success)
             dones = np.zeros(T, np.int64)
@@ -93,11 +105,16 @@ def export_robomimic(store_path: str | Path, out: str | Path) -> ExportResult:
         for mask, names in sorted(masks.items()):
             f.create_dataset(f"mask/{mask}", data=np.array(names, dtype="S"))
     notes = []
-    if STATES_KEY not in store.keys:
+    if simulated is not None:
+        notes.append(
+            "demo/states re-simulated from each episode's recorded start and actions: not bit for bit the "
+            f"recording; its observations within {max(worst):.2g} of the recorded ones (each demo's attrs: "
+            "states_max_obs_deviation)"
+        )
+    elif STATES_KEY not in store.keys:
         notes.append(
             "demo/states is absent: the store holds no per-step MuJoCo states (it records each episode's "
-            "start as extra.start_digest / placement seed); to re-render, reset the task's env to that start "
-            "and replay demo/actions"
+            "start); `seil export --format robomimic --states` re-simulates them (needs the simulator)"
         )
     if len(tasks) > 1:
         notes.append(
