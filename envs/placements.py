@@ -102,8 +102,14 @@ def nearest_official(env: LiberoEnv, state: np.ndarray) -> tuple[int, float]:
 def _fixed_fixtures(env: LiberoEnv):
     # A fixture sampler returns the fixture's current pose (the one FIXTURE_SEED gave every env of
     # the task) instead of drawing one; restored afterwards.
+    # While sampling, the fixtures sit at the origin, unrotated, as after the hard reset (a model
+    # built from its XML) under which LIBERO made the official states: its site-conditioned
+    # samplers (an object on a stove's cook region, in a cabinet's drawer) add the fixture's
+    # sampled pose to the site's position in the sim, so a fixture already in place counted twice
+    # (libero_spatial task 7: both bowls 40 cm off and 70 cm above the table; every expert failed).
     raw, m = env.raw, env._model
     patched = []
+    moved = []
     for sampler in raw.placement_initializer.samplers.values():
         objs = sampler.mujoco_objects
         if not objs or not all(o.name in raw.fixtures_dict for o in objs):
@@ -118,11 +124,19 @@ def _fixed_fixtures(env: LiberoEnv):
 
         sampler.sample = fixed
         patched.append(sampler)
+        for o in objs:
+            bid = m.body(o.root_body).id
+            moved.append((bid, m.body_pos[bid].copy(), m.body_quat[bid].copy()))
+            m.body_pos[bid] = 0.0
+            m.body_quat[bid] = (1.0, 0.0, 0.0, 0.0)
     try:
         yield
     finally:
         for sampler in patched:
             del sampler.sample
+        for bid, pos, quat in moved:  # LIBERO's reset puts them back too, unless it raised
+            m.body_pos[bid] = pos
+            m.body_quat[bid] = quat
 
 
 def sample_placement(env: LiberoEnv, seed: int, *, min_distance: float | None = None) -> tuple[np.ndarray, dict]:

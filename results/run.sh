@@ -44,3 +44,11 @@ for suite in libero_object libero_spatial; do
     for seed in 0 1 2; do step cpu-baseline "$seed" "$suite" "$shots"; done
   done
 done
+
+# Issue 19's main comparison (configs/sweeps/cpu-evolve.yaml): baseline (round 0, copied from the
+# cpu-baseline runs above through the stage index) vs SEIL at rounds 1 and 2 vs the control, 1 shot,
+# 3 seeds, libero_object then libero_spatial. A step is one seed of one suite: both rows, ~34 min on
+# a quiet 2-core machine (results/README.md, "Next").
+for suite in libero_object libero_spatial; do
+  for seed in 0 1 2; do step cpu-evolve "$seed" "$suite" 1; done
+done

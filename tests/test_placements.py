@@ -89,3 +89,32 @@ def test_placement_seeds_differ_by_run_seed_purpose_task_and_index():
     assert placement_seed(0, "demos", 0, 0) == placement_seed(0, "demos", 0, 0)
     with pytest.raises(KeyError):
         placement_seed(0, "eval", 0, 0)  # evaluation never samples: it uses the official states
+
+
+def _object_positions(env, states: np.ndarray) -> np.ndarray:
+    """(n_states, n_objects, 3) world positions of the movable objects' root bodies in each state."""
+    import mujoco
+
+    m, d = env._model, env._data
+    bodies = [m.body(env.raw.objects_dict[n].root_body).id for n in env.object_names]
+    out = []
+    for s in states:
+        env.set_state(s)
+        mujoco.mj_forward(m, d)
+        out.append(d.xpos[bodies].copy())
+    return np.stack(out)
+
+
+@pytest.mark.slow
+def test_objects_placed_on_a_fixture_site_land_where_the_official_states_put_them():
+    """libero_spatial task 7 places a bowl on the stove's cook region and one on the cabinet, through
+    LIBERO's site-conditioned sampler: every movable object of a fresh placement lies within the 3-D
+    span the official states cover, plus 2 cm (before the fix both bowls were 40 cm off and 70 cm up)."""
+    env = make("libero_spatial", 7, textures=False)
+    try:
+        official = _object_positions(env, init_states("libero_spatial", 7))
+        fresh = _object_positions(env, np.stack([sample_placement(env, seed)[0] for seed in (1, 2, 3)]))
+        lo, hi = official.min(0) - 0.02, official.max(0) + 0.02
+        assert (fresh >= lo).all() and (fresh <= hi).all(), (fresh, lo, hi)
+    finally:
+        env.close()
