@@ -37,9 +37,12 @@ step() {  # step SWEEP SEED [SUITE [SHOTS]]
 # the SEIL rows, the controls and the ablations are re-made under this protocol with the harvesting
 # loop (issue 19). A step whose runs are all committed in results/, finished by the current stage
 # code, is skipped (artifacts/ is a cache; a fresh clone has none).
-# 1 shot first (3 seeds), then 2 shots: a step is one seed of one suite at one shot count (~20 min
-# on 2 cores: the two rows' demos, training and evaluation).
-for suite in libero_object libero_spatial; do
+# 1 shot first (3 seeds), then 2 shots: a step is one seed of one suite at one shot count (~15 min
+# on a quiet 2-core machine: the two rows' demos, training and evaluation). libero_spatial first: its
+# cells are the ones still owed; libero_object's placements did not change with the fixture fix
+# (envs/placements.py), so its re-made runs are expected to equal the committed ones episode for
+# episode (the stage code changed, so the sweep re-makes them rather than trust that).
+for suite in libero_spatial libero_object; do
   for shots in 1 2; do
     for seed in 0 1 2; do step cpu-baseline "$seed" "$suite" "$shots"; done
   done

@@ -119,49 +119,12 @@ def evaluate(
         for done, result in enumerate(pool_for(pool, workers, stack).map(jobs), 1):
             task_index, j = result.job_id
             outcome = outcome_of(result, res.spec.source, by_index[task_index], j)
-            v = result.value if result.ok else None
-            info = v["reset_info"] if v else {}
-            rows[(task_index, j)] = {
-                "task_index": task_index,
-                "episode": j,
-                "init_state_index": result.job.init_state,
-                "init_source": "official",
-                "start_digest": info.get("start_digest"),
-                "seed": result.job.seed,
-                "eaug_offsets": info.get("eaug_offsets") or {},
-                "success": outcome.success,
-                "failure_reason": outcome.failure_reason,
-                "steps": outcome.steps,
-                "lost": outcome.lost,
-                "video": RecordPath(v["video"]) if v and v["video"] else None,
-                "seconds": round(result.seconds, 3),
-            }
+            rows[(task_index, j)] = episode_row(result, outcome, "official")
             if progress is not None:
                 progress(done, len(jobs), outcome)
     wall = time.perf_counter() - t0
     episodes_out = [rows[k] for k in sorted(rows)]
-    per_task = []
-    for task in res.tasks:
-        mine = [e for e in episodes_out if e["task_index"] == task.index]
-        failures: dict[str, int] = {}
-        for e in mine:
-            if not e["success"]:
-                key = e["failure_reason"].split(":")[0] or "failed"
-                failures[key] = failures.get(key, 0) + 1
-        wins = [e["steps"] for e in mine if e["success"]]
-        per_task.append(
-            {
-                "task_index": task.index,
-                "task_name": task.name,
-                "instruction": task.instruction,
-                "episodes": len(mine),
-                "successes": len(wins),
-                "success_rate": len(wins) / len(mine),
-                "failures": failures,
-                "lost": sum(e["lost"] for e in mine),
-                "mean_steps_to_success": sum(wins) / len(wins) if wins else None,
-            }
-        )
+    per_task = [task_summary(task, episodes_out) for task in res.tasks]
     steps = sum(e["steps"] for e in episodes_out)
     return {
         "suite": suite,
@@ -183,6 +146,55 @@ def evaluate(
         "env_steps": steps,
         "wall_seconds": round(wall, 2),
         "videos": [e["video"] for e in episodes_out if e["video"]],
+    }
+
+
+def episode_row(result, outcome: EpisodeOutcome, init_source: str) -> dict:
+    """One episode's row of a results file (module docstring) from its worker result and outcome;
+    `init_source` names where its initial states come from ('official' here; the robustness view
+    names its LIBERO-PRO variant's)."""
+    task_index, j = result.job_id
+    v = result.value if result.ok else None
+    info = v["reset_info"] if v else {}
+    return {
+        "task_index": task_index,
+        "episode": j,
+        "init_state_index": result.job.init_state,
+        "init_source": init_source,
+        "start_digest": info.get("start_digest"),
+        "seed": result.job.seed,
+        "eaug_offsets": info.get("eaug_offsets") or {},
+        "success": outcome.success,
+        "failure_reason": outcome.failure_reason,
+        "steps": outcome.steps,
+        "lost": outcome.lost,
+        "video": RecordPath(v["video"]) if v and v["video"] else None,
+        "seconds": round(result.seconds, 3),
+    }
+
+
+def task_summary(task, rows: Sequence[dict], **extra) -> dict:
+    """One task's line of a results file from every episode row (of any task): episodes,
+    successes, success rate, failures by reason, lost episodes, mean steps to success; `extra`
+    keys follow the instruction (the robustness view adds the variant's)."""
+    mine = [e for e in rows if e["task_index"] == task.index]
+    failures: dict[str, int] = {}
+    for e in mine:
+        if not e["success"]:
+            key = e["failure_reason"].split(":")[0] or "failed"
+            failures[key] = failures.get(key, 0) + 1
+    wins = [e["steps"] for e in mine if e["success"]]
+    return {
+        "task_index": task.index,
+        "task_name": task.name,
+        "instruction": task.instruction,
+        **extra,
+        "episodes": len(mine),
+        "successes": len(wins),
+        "success_rate": len(wins) / len(mine),
+        "failures": failures,
+        "lost": sum(e["lost"] for e in mine),
+        "mean_steps_to_success": sum(wins) / len(wins) if wins else None,
     }
 
 

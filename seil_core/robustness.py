@@ -34,8 +34,7 @@ from typing import Any
 from envs.variants import VariantError, applicability, check_variant, describe, skip_reason, variant_names, variant_task
 from envs.workers import Job, WorkerPool, release_build_memory
 from seil_core.actors import resolve_policy
-from seil_core.artifacts import RecordPath
-from seil_core.evaluate import _policy_label
+from seil_core.evaluate import _policy_label, episode_row, task_summary
 from seil_core.rollout import EpisodeOutcome, EpisodeSpec, check_run_args, outcome_of, policy_episode
 
 ALL = "all"  # robustness.variants: every variant of the run's suite
@@ -163,23 +162,7 @@ def evaluate_variant(
         for done, result in enumerate(_pool(pool, workers, stack).map(jobs), 1):
             task_index, j = result.job_id
             outcome = outcome_of(result, res.spec.source, by_index[task_index], j)
-            v = result.value if result.ok else None
-            info = v["reset_info"] if v else {}
-            rows[(task_index, j)] = {
-                "task_index": task_index,
-                "episode": j,
-                "init_state_index": result.job.init_state,
-                "init_source": INIT_SOURCE,
-                "start_digest": info.get("start_digest"),
-                "seed": None,
-                "eaug_offsets": {},
-                "success": outcome.success,
-                "failure_reason": outcome.failure_reason,
-                "steps": outcome.steps,
-                "lost": outcome.lost,
-                "video": RecordPath(v["video"]) if v and v["video"] else None,
-                "seconds": round(result.seconds, 3),
-            }
+            rows[(task_index, j)] = episode_row(result, outcome, INIT_SOURCE)
             if progress is not None:
                 progress(done, len(jobs), outcome)
     rows_out = [rows[k] for k in sorted(rows)]
@@ -211,25 +194,7 @@ def evaluate_variant(
 
 def _task_summary(suite: str, variant: str, task, rows: list[dict]) -> dict:
     """One task's line, as seil_core/evaluate.py writes it, with the variant's instruction."""
-    mine = [e for e in rows if e["task_index"] == task.index]
-    failures: dict[str, int] = {}
-    for e in mine:
-        if not e["success"]:
-            key = e["failure_reason"].split(":")[0] or "failed"
-            failures[key] = failures.get(key, 0) + 1
-    wins = [e["steps"] for e in mine if e["success"]]
-    return {
-        "task_index": task.index,
-        "task_name": task.name,
-        "instruction": task.instruction,
-        "variant_instruction": variant_task(suite, variant, task.index).instruction,
-        "episodes": len(mine),
-        "successes": len(wins),
-        "success_rate": len(wins) / len(mine),
-        "failures": failures,
-        "lost": sum(e["lost"] for e in mine),
-        "mean_steps_to_success": sum(wins) / len(wins) if wins else None,
-    }
+    return task_summary(task, rows, variant_instruction=variant_task(suite, variant, task.index).instruction)
 
 
 def expand(suite: str, names: Sequence[str]) -> tuple[list[str], dict[str, str]]:
