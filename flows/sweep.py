@@ -295,6 +295,9 @@ def committed(
 RECORDS = ("summary.json", "config.yaml", "round-*/eval-*.json", "round-*/robustness-*.json", "init_states.json")
 
 
+STALE = "finished by other stage code (kept until its step re-makes it)"
+
+
 def collect(name: str, root: str | Path = "artifacts", results: str | Path = "results") -> dict[str, Any]:
     """The records of sweep `name` (its sweep.json under `root`) copied into `results`: every run
     finished by the current stage code as `results`/runs/<run>/ (summary, config, evaluation JSONs),
@@ -302,7 +305,9 @@ def collect(name: str, root: str | Path = "artifacts", results: str | Path = "re
 
     `root` is a cache: a committed run whose folder under it is gone (a fresh clone) or unfinished
     is kept as it is, when it was finished with the same config by the current code. A committed run
-    made by other code or another config is removed, so no copy outlives the code that made it.
+    made by other code is kept only while no invocation has selected it (status STALE; `committed`
+    counts it as not done, so results/run.sh re-makes it when its step comes); once selected, it is
+    replaced by the re-made run or removed, as is one of another config.
     The copy's paths (config_path, run_dir) are relative to its own folder, as sweep.json's are."""
     folder = Path(root) / "sweeps" / name
     sweep = json.loads((folder / "sweep.json").read_text())
@@ -324,6 +329,10 @@ def collect(name: str, root: str | Path = "artifacts", results: str | Path = "re
             entry["status"] = "finished"
         elif finished(dst, cfg):
             entry["status"] = "finished"
+        elif entry["status"].startswith("not run") and finished(dst, cfg) is None:
+            # not this invocation's: its committed records stay until the step that selects it
+            # re-makes them (committed() counts it as not done; its summary names the code that made it)
+            entry["status"] = STALE
         else:
             shutil.rmtree(dst, ignore_errors=True)
             if entry["status"] == "finished":

@@ -305,20 +305,23 @@ def _finished_run(run_dir: Path, cfg, code: str | None = None) -> Path:
 
 
 def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_gone(tmp_path):
-    from flows.sweep import collect, committed
+    from flows.sweep import STALE, collect, committed
 
     _write(tmp_path / "tiny.yaml", TINY_RUN)
     cfg_path = _write(
         tmp_path / "mini.yaml",
-        TINY_SWEEP.replace("run: {selection: {k: 1}}", "run: {selection: {k: 1}}\nseeds: [0, 1, 2]"),
+        TINY_SWEEP.replace("run: {selection: {k: 1}}", "run: {selection: {k: 1}}\nseeds: [0, 1, 2, 3]"),
     )
     runs = load_sweep(cfg_path)[1]
     art, results = tmp_path / "art", tmp_path / "results"
     # seed 0: committed earlier, its artifacts/ folder gone; seed 1: finished under artifacts/ now;
-    # seed 2: committed by other stage code and not re-made
+    # seed 2: committed by other stage code, not selected now; seed 3: committed by other stage
+    # code, selected now, and not finished this time
     old = [_finished_run(results / "runs" / r.run, r.config) for r in runs if r.seed == 0]
     new = [_finished_run(art / "runs" / r.run, r.config) for r in runs if r.seed == 1]
-    stale = [_finished_run(results / "runs" / r.run, r.config, code="0123456789abcdef") for r in runs if r.seed == 2]
+    kept = [_finished_run(results / "runs" / r.run, r.config, code="0123456789abcdef") for r in runs if r.seed == 2]
+    stale = [_finished_run(results / "runs" / r.run, r.config, code="0123456789abcdef") for r in runs if r.seed == 3]
+    status = {0: "not run (seed not selected)", 1: "finished", 2: "not run (seed not selected)", 3: "failed: killed"}
     record = {
         "name": "mini",
         "config_path": str(cfg_path),
@@ -327,7 +330,7 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
                 "run": r.run,
                 "run_dir": str(art / "runs" / r.run),
                 "seed": r.seed,
-                "status": "finished" if r.seed == 1 else "not run (seed not selected)",
+                "status": status[r.seed],
             }
             for r in runs
         ],
@@ -337,7 +340,7 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
     assert not committed(cfg_path, results, seeds=[2]) and not committed(cfg_path, results)
 
     got = collect("mini", root=art, results=results)
-    assert [e["status"] for e in got["runs"]] == ["finished"] * 4 + ["not run (seed not selected)"] * 2
+    assert [e["status"] for e in got["runs"]] == ["finished"] * 4 + [STALE] * 2 + ["failed: killed"] * 2
     assert all(e["run_dir"] == str(results / "runs" / e["run"]) for e in got["runs"])
     written = json.loads((results / "sweeps" / "mini" / "sweep.json").read_text())  # paths relative to its folder
     assert [e["run_dir"] for e in written["runs"]] == [f"../../runs/{e['run']}" for e in got["runs"]]
@@ -351,8 +354,10 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
             "round-0/eval-base.json",
             "summary.json",
         ]
-    assert not any(d.exists() for d in stale)  # other code's records do not outlive it
+    # other code's records: kept until a step selects their run, then replaced or removed
+    assert all((d / "summary.json").is_file() for d in kept) and not any(d.exists() for d in stale)
     assert committed(cfg_path, results, seeds=[0]) and committed(cfg_path, results, seeds=[1])
+    assert not committed(cfg_path, results, seeds=[2])  # kept, and still to be re-made
 
 
 def test_finished_compares_the_stages_a_run_recorded(tmp_path, monkeypatch):
