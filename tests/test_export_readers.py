@@ -10,6 +10,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,13 +25,36 @@ READERS = ROOT / "tests" / "readers"
 VENV = Path(os.environ.get("SEIL_READERS_VENV", ROOT / ".venv-readers"))
 PYTHON = VENV / "bin" / "python"
 
-if not PYTHON.exists():
+# scripts/test.sh makes the venv while the tests run: SEIL_READERS_SETUP names that set-up's log, and
+# "<log>.rc" appears with its exit status when it ends. Waited for in the `readers` fixture, not here
+# (waiting at import would hold up the collection of every other test).
+SETUP_LOG = os.environ.get("SEIL_READERS_SETUP")
+SETUP_WAIT_S = 1200
+if not SETUP_LOG and not PYTHON.exists():
     reason = f"no reader venv at {VENV}: run `bash scripts/setup-readers.sh` (scripts/test.sh does)"
     if os.environ.get("CI"):
         raise RuntimeError(reason)  # CI's set-up makes it: its absence there is a failure, not a skip
     pytest.skip(reason, allow_module_level=True)
 
 pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module", autouse=True)
+def readers() -> None:
+    """The reader venv, once scripts/test.sh's set-up of it has ended (up to SETUP_WAIT_S); a failed
+    set-up fails these tests with its log's end."""
+    if not SETUP_LOG:
+        return
+    rc_file = Path(f"{SETUP_LOG}.rc")
+    deadline = time.monotonic() + SETUP_WAIT_S
+    while not rc_file.exists():
+        if time.monotonic() > deadline:
+            pytest.fail(f"the reader venv's set-up ({SETUP_LOG}) did not end within {SETUP_WAIT_S} s")
+        time.sleep(2)
+    rc = rc_file.read_text().strip()
+    if rc != "0" or not PYTHON.exists():
+        log = Path(SETUP_LOG).read_text(errors="replace")[-3000:] if Path(SETUP_LOG).exists() else ""
+        pytest.fail(f"scripts/setup-readers.sh exited {rc} (log {SETUP_LOG}):\n{log}")
 
 
 def read(script: str, src, *args, tmp_path: Path) -> tuple[dict[str, np.ndarray], dict]:
