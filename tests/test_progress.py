@@ -31,6 +31,13 @@ class _Clock:
         return self.t
 
 
+@pytest.fixture(autouse=True)
+def wide_terminal(monkeypatch):
+    """The live line is cut to the terminal's width (shutil.get_terminal_size, which reads COLUMNS
+    first): these tests' lines fit a 200-column one, whatever terminal pytest runs in."""
+    monkeypatch.setenv("COLUMNS", "200")
+
+
 def _progress(label, total, stream, clock, **kw) -> Progress:
     timed = type("TimedProgress", (Progress,), {"clock": staticmethod(clock)})
     return timed(label, total, stream=stream, prefect=False, **kw)
