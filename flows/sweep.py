@@ -26,6 +26,7 @@ from typing import Any
 import pydantic
 from prefect import flow, get_run_logger
 
+from flows.report.runs import STALE
 from flows.stages import say, stage_codes, stages_code
 from seil_core.artifacts import RecordPath, resolve, write_json
 from seil_core.config import (
@@ -293,9 +294,6 @@ def committed(
 # what `seil report` reads of a run, and its manifest of initial states (seil_core/manifest.py:
 # which state every demo, rollout and evaluation episode started from)
 RECORDS = ("summary.json", "config.yaml", "round-*/eval-*.json", "round-*/robustness-*.json", "init_states.json")
-
-
-STALE = "finished by other stage code (kept until its step re-makes it)"
 
 
 def collect(name: str, root: str | Path = "artifacts", results: str | Path = "results") -> dict[str, Any]:

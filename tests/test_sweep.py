@@ -325,10 +325,14 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
     record = {
         "name": "mini",
         "config_path": str(cfg_path),
+        "rows": sorted({r.row for r in runs}),
         "runs": [
             {
                 "run": r.run,
                 "run_dir": str(art / "runs" / r.run),
+                "suite": r.suite,
+                "shots": r.shots,
+                "row": r.row,
                 "seed": r.seed,
                 "status": status[r.seed],
             }
@@ -358,6 +362,14 @@ def test_collect_copies_finished_runs_and_keeps_committed_ones_whose_cache_is_go
     assert all((d / "summary.json").is_file() for d in kept) and not any(d.exists() for d in stale)
     assert committed(cfg_path, results, seeds=[0]) and committed(cfg_path, results, seeds=[1])
     assert not committed(cfg_path, results, seeds=[2])  # kept, and still to be re-made
+    # and the report says whose numbers they are
+    from flows.report.render import stale_markdown
+    from flows.report.runs import load
+
+    reported = load(results / "sweeps" / "mini")
+    assert sorted(r.folder.name for r in reported.stale) == sorted(d.name for d in kept)
+    listing = "\n".join(stale_markdown(reported))
+    assert listing.startswith("## Made by other stage code (2)") and "all stages 0123456789abcdef" in listing
 
 
 def test_finished_compares_the_stages_a_run_recorded(tmp_path, monkeypatch):

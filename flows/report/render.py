@@ -292,6 +292,22 @@ def missing_markdown(sweep: Sweep) -> list[str]:
     )
 
 
+def stale_markdown(sweep: Sweep) -> list[str]:
+    """The finished runs made by other stage code (sweep.json's status when they were collected):
+    per run, the code of each stage it ran as its summary records it (`stage_codes`, first 8 hex
+    digits), to compare with `flows.stages.stage_codes()` now."""
+    if not sweep.stale:
+        return []
+    rows = []
+    for r in sweep.stale:
+        recorded = r.summary.get("stage_codes") or {}
+        codes = ", ".join(f"{n} {c[:8]}" for n, c in sorted(recorded.items()))
+        rows.append([r.name, f"`{_folder_text(sweep, r)}`", codes or f"all stages {r.summary.get('code', '?')}"])
+    return [f"## Made by other stage code ({len(sweep.stale)})", ""] + _md_table(
+        ["run", "folder", "code of each stage it ran"], rows
+    )
+
+
 def _folder_text(sweep: Sweep, run: Run) -> str:
     """A run's folder relative to the folder reported (as sweep.json records it: ../../runs/RUN)."""
     return relative(run.folder, sweep.folder) if sweep.folder is not None else Path(run.folder).as_posix()
@@ -326,7 +342,14 @@ def report_markdown(sweep: Sweep) -> str:
     ]
     lines += table1_markdown(sweep, cells) + ablation_markdown(sweep) + orderings_markdown(sweep)
     lines += per_round_markdown(sweep) + robustness.robustness_markdown(sweep)
-    lines += stages_markdown(sweep) + missing_markdown(sweep)
+    if sweep.stale:
+        lines[2:2] = [
+            f"{len(sweep.stale)} of the finished runs were made by other stage code than the current one "
+            '(listed in "Made by other stage code" at the end, with the code of each stage they ran): their '
+            "numbers are what that code made; `results/run.sh` re-makes them at their steps.",
+            "",
+        ]
+    lines += stages_markdown(sweep) + missing_markdown(sweep) + stale_markdown(sweep)
     return "\n".join(lines)
 
 

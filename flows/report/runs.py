@@ -17,6 +17,11 @@ class ReportError(SeilError, ValueError):
     """Input `seil report` cannot use; the message names the file and what was expected."""
 
 
+# sweep.json's status of a committed run made by other stage code, kept until its step re-makes it
+# (flows.sweep.collect); the report lists such runs and says their numbers are that code's.
+STALE = "finished by other stage code (kept until its step re-makes it)"
+
+
 @dataclass(frozen=True)
 class Run:
     """One run of a sweep: its place in the tables, its summary (None: not finished, failed, or a
@@ -49,6 +54,11 @@ class Sweep:
     @property
     def missing(self) -> list[Run]:
         return [r for r in self.runs if r.summary is None]
+
+    @property
+    def stale(self) -> list[Run]:
+        """Finished runs made by other stage code than the current one (status STALE)."""
+        return [r for r in self.finished if r.why == STALE]
 
 
 def _read_json(path: Path) -> dict:
@@ -125,7 +135,7 @@ def _sweep_run(sweep_folder: Path, entry: dict) -> Run:
     found = (cfg.get("suite"), (cfg.get("demos") or {}).get("shots"), cfg.get("seed"))
     if found != (run.suite, run.shots, run.seed):
         return replace(run, why=f"its summary.json is of suite {found[0]}, {found[1]} shots, seed {found[2]}")
-    return replace(run, summary=summary, why="")
+    return replace(run, summary=summary, why=STALE if entry.get("status") == STALE else "")
 
 
 def _run_folder(sweep_folder: Path, entry: dict) -> Path:
