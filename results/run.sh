@@ -37,21 +37,24 @@ step() {  # step SWEEP SEED [SUITE [SHOTS]]
 # the SEIL rows, the controls and the ablations are re-made under this protocol with the harvesting
 # loop (issue 19). A step whose runs are all committed in results/, finished by the current stage
 # code, is skipped (artifacts/ is a cache; a fresh clone has none).
-# 1 shot first (3 seeds), then 2 shots: a step is one seed of one suite at one shot count (~15 min
-# on a quiet 2-core machine: the two rows' demos, training and evaluation). libero_spatial first: its
-# cells are the ones still owed; libero_object's placements did not change with the fixture fix
-# (envs/placements.py), so its re-made runs are expected to equal the committed ones episode for
-# episode (the stage code changed, so the sweep re-makes them rather than trust that).
-for suite in libero_spatial libero_object; do
-  for shots in 1 2; do
-    for seed in 0 1 2; do step cpu-baseline "$seed" "$suite" "$shots"; done
-  done
+# A step is one seed of one suite at one shot count (~15-20 min on a quiet 2-core machine: the two
+# rows' demos, training and evaluation). libero_spatial first, 1 shot then 2: its cells are the ones
+# still owed. libero_object's placements did not change with the fixture fix (envs/placements.py),
+# so its re-made runs are expected to equal the committed ones episode for episode (the stage code
+# changed, so the sweep re-makes them rather than trust that).
+for shots in 1 2; do
+  for seed in 0 1 2; do step cpu-baseline "$seed" libero_spatial "$shots"; done
 done
 
-# Issue 19's main comparison (configs/sweeps/cpu-evolve.yaml): baseline (round 0, copied from the
-# cpu-baseline runs above through the stage index) vs SEIL at rounds 1 and 2 vs the control, 1 shot,
-# 3 seeds, libero_object then libero_spatial. A step is one seed of one suite: both rows, ~34 min on
-# a quiet 2-core machine (results/README.md, "Next").
-for suite in libero_object libero_spatial; do
-  for seed in 0 1 2; do step cpu-evolve "$seed" "$suite" 1; done
+# Then libero_object seed by seed: its 1-shot baseline cell re-made, and issue 19's main comparison
+# for that seed (configs/sweeps/cpu-evolve.yaml: baseline, i.e. round 0, copied from that cpu-baseline
+# run through the stage index, vs SEIL at rounds 1 and 2 vs the control; both rows, ~34 min on a
+# quiet 2-core machine, results/README.md "Next"), so the evolution's evidence lands a seed at a time.
+for seed in 0 1 2; do
+  step cpu-baseline "$seed" libero_object 1
+  step cpu-evolve "$seed" libero_object 1
 done
+for seed in 0 1 2; do step cpu-baseline "$seed" libero_object 2; done
+
+# Issue 19's comparison on libero_spatial, 1 shot, 3 seeds.
+for seed in 0 1 2; do step cpu-evolve "$seed" libero_spatial 1; done
