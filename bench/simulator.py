@@ -19,7 +19,11 @@ where a fast `state` step with a policy in the loop spends its time: physics (`m
 observables (the observation dict), predicates (LIBERO's success check and `_post_process`),
 policy (`PolicyRunner.act`), other (the env's bookkeeping, the Python loop), each timed by
 wrapping the call (which costs some time itself: the instrumented and plain totals are both
-given). The policy is a `cpu`-preset checkpoint trained 5 steps on a synthetic pool (its
+given). Two ceilings beside them: `physics_procs_speedup`, the total raw `mj_step`/s of 2
+processes stepping the scene at the same time over 1 process's (what the cores give physics
+alone: the most the worker pool's 2 / 1 can reach on this machine), and
+`policy_forward_ms_per_obs`, the policy's forward pass per observation at batch sizes 1-8 (what a
+worker would pay per step if it ran one forward pass over several envs). The policy is a `cpu`-preset checkpoint trained 5 steps on a synthetic pool (its
 competence does not matter: each step costs one forward pass).
 """
 
@@ -105,6 +109,77 @@ def workers_steps_per_s(suite: str, task: int, n_workers: int, episodes: int, le
         elapsed = time.perf_counter() - t0
     assert all(r.ok for r in results), [r.error for r in results if not r.ok]
     return sum(r.value for r in results) / elapsed
+
+
+def _raw_physics_process(suite: str, task: int, seconds: float, start, out) -> None:
+    """One process of `physics_procs_steps_per_s`: build the scene, wait for the others, then
+    `mj_step` it for `seconds` of wall time."""
+    from envs.libero_env import make
+
+    env = make(suite, task, textures=False)
+    raw_mj_steps_per_s(env, 500)  # warm
+    start.wait()
+    out.put(raw_mj_steps_for(env, seconds))
+    env.close()
+
+
+def raw_mj_steps_for(env, seconds: float) -> float:
+    """mj_step/s on the scene at rest (as `raw_mj_steps_per_s`), stepping for `seconds` of wall time."""
+    import mujoco
+
+    data = mujoco.MjData(env._model)
+    env.reset(0)
+    state = env.get_state()
+    nq = env._model.nq
+    data.time, data.qpos[:], data.qvel[:] = state[0], state[1 : 1 + nq], state[1 + nq :]
+    data.ctrl[:] = env._data.ctrl
+    mujoco.mj_forward(env._model, data)
+    n, t0 = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - t0) < seconds:
+        for _ in range(100):
+            mujoco.mj_step(env._model, data)
+        n += 100
+    return n / elapsed
+
+
+def physics_procs_steps_per_s(suite: str, task: int, n_procs: int, seconds: float) -> float:
+    """Total raw `mj_step`/s of `n_procs` processes stepping the same scene at the same time (each for
+    `seconds` after a common start): what the machine's cores give physics alone, with no Python env,
+    controller or IPC. Its 2 / 1 ratio is the ceiling for the worker pool's 2 / 1."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    start, out = ctx.Barrier(n_procs), ctx.Queue()
+    procs = [ctx.Process(target=_raw_physics_process, args=(suite, task, seconds, start, out)) for _ in range(n_procs)]
+    for p in procs:
+        p.start()
+    rates = [out.get(timeout=600) for _ in procs]
+    for p in procs:
+        p.join()
+    return float(sum(rates))
+
+
+def policy_forward_ms(runner, obs: dict, task: int, sizes=(1, 2, 4, 8), reps: int = 100) -> dict:
+    """ms per observation of the policy's (traced) forward pass at each batch size: what one
+    forward pass over several episodes' observations (a worker stepping several envs) would cost
+    per step, against today's one pass per env step."""
+    import torch
+
+    runner.reset(task)
+    runner.predict_chunk(obs)  # one frame of history, normalised as act() does
+    one = {k: torch.from_numpy(np.stack([f[k] for f in runner._history]))[None] for k in runner.config.obs_keys}
+    out = {}
+    with torch.no_grad():
+        for b in sizes:
+            batch = {k: v.expand(b, *v.shape[1:]).contiguous() for k, v in one.items()}
+            tasks = torch.full((b,), runner._task, dtype=torch.long)
+            for _ in range(5):
+                runner._forward(batch, tasks)  # traces this shape, warms up
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                runner._forward(batch, tasks)
+            out[b] = 1000 * (time.perf_counter() - t0) / reps / b
+    return out
 
 
 COMPONENTS = ("physics", "controller", "observables", "predicates", "policy")
@@ -230,6 +305,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--resets", type=int, default=10)
     ap.add_argument("--episodes", type=int, default=8, help="episodes per worker-pool run")
     ap.add_argument("--length", type=int, default=100, help="steps per worker episode")
+    ap.add_argument("--physics-s", type=float, default=5.0, help="seconds of mj_step per process, 1 vs 2")
     ap.add_argument("--out", help="also write the figures as JSON here")
     args = ap.parse_args(argv)
     args.suite = args.suites[0]
@@ -270,6 +346,7 @@ def main(argv=None) -> dict:
         row["breakdown_ms_per_step"] = step_breakdown(env, runner, args.task, args.steps)
         row["policy_steps_per_s"] = policy_steps_per_s(env, runner, args.task, args.steps)
         row["policy_share"] = row["breakdown_ms_per_step"]["policy"] / row["breakdown_ms_per_step"]["total"]
+        row["policy_forward_ms_per_obs"] = policy_forward_ms(runner, env.reset(1), args.task)
         print(f"  {suite}: breakdown {row['breakdown_ms_per_step']}", flush=True)
         env.close()
         for n in (1, 2):
@@ -277,13 +354,18 @@ def main(argv=None) -> dict:
                 suite, args.task, n, args.episodes, args.length, "fast"
             )
         row["workers_speedup"] = row["workers_2_steps_per_s"] / row["workers_1_steps_per_s"]
+        for n in (1, 2):
+            row[f"physics_procs_{n}_mj_steps_per_s"] = physics_procs_steps_per_s(suite, args.task, n, args.physics_s)
+        row["physics_procs_speedup"] = row["physics_procs_2_mj_steps_per_s"] / row["physics_procs_1_mj_steps_per_s"]
+        row["workers_speedup_of_ceiling"] = row["workers_speedup"] / row["physics_procs_speedup"]
         row["worker_rss_mb"] = worker_rss_mb(suite, args.task, ckpt)
         # the issue's names for the same figures
         row["physics_limit_steps_per_s"] = limit
         row["state_steps_per_s"] = {"fast": fast, "exact": exact}
         print(
             f"  {suite}: workers 1 {row['workers_1_steps_per_s']:.0f}, 2 {row['workers_2_steps_per_s']:.0f} "
-            f"steps/s ({row['workers_speedup']:.2f}x); worker RSS {row['worker_rss_mb']:.0f} MB",
+            f"steps/s ({row['workers_speedup']:.2f}x; raw physics in 2 processes {row['physics_procs_speedup']:.2f}x "
+            f"one); worker RSS {row['worker_rss_mb']:.0f} MB",
             flush=True,
         )
     env = make(args.suite, args.task)
@@ -378,13 +460,24 @@ def main(argv=None) -> dict:
         f"\n(limit = mj_step/s / substeps on the same model, measured around each of 3 alternating runs of "
         f"{args.steps} random-action steps per mode; medians.)\n"
     )
-    print("| suite | 1 worker steps/s | 2 workers steps/s | 2 / 1 | worker RSS MB | policy in loop steps/s |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| suite | 1 worker steps/s | 2 workers steps/s | 2 / 1 | raw physics, 2 processes / 1 "
+        "| workers' 2 / 1 of that | worker RSS MB | policy in loop steps/s |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for suite, r in per_suite.items():
         print(
             f"| {suite} | {r['workers_1_steps_per_s']:.0f} | {r['workers_2_steps_per_s']:.0f} "
-            f"| {r['workers_speedup']:.2f}x | {r['worker_rss_mb']:.0f} | {r['policy_steps_per_s']:.0f} |"
+            f"| {r['workers_speedup']:.2f}x | {r['physics_procs_speedup']:.2f}x "
+            f"| {r['workers_speedup_of_ceiling']:.2f} "
+            f"| {r['worker_rss_mb']:.0f} | {r['policy_steps_per_s']:.0f} |"
         )
+    sizes = next(iter(per_suite.values()))["policy_forward_ms_per_obs"]
+    print("\nThe policy's forward pass, ms per observation, by batch size (one pass over several envs):\n")
+    print("| suite | " + " | ".join(f"batch {b}" for b in sizes) + " |")
+    print("|---|" + "---|" * len(sizes))
+    for suite, r in per_suite.items():
+        print(f"| {suite} | " + " | ".join(f"{v:.2f}" for v in r["policy_forward_ms_per_obs"].values()) + " |")
     parts = (*COMPONENTS, "other")
     print("\nms per fast `state` step, policy in the loop (each call wrapped in a timer):\n")
     print("| suite | " + " | ".join(parts) + " | total (instrumented) | total (plain) |")
