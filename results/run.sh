@@ -56,5 +56,6 @@ for seed in 0 1 2; do
 done
 for seed in 0 1 2; do step cpu-baseline "$seed" libero_object 2; done
 
-# Issue 19's comparison on libero_spatial, 1 shot, 3 seeds.
-for seed in 0 1 2; do step cpu-evolve "$seed" libero_spatial 1; done
+# Issue 19's comparison on libero_spatial, 3 seeds, at 2 shots: at 1 shot its round-0 policies
+# harvest about 0.5 successes per task per round (configs/sweeps/cpu-evolve.yaml).
+for seed in 0 1 2; do step cpu-evolve "$seed" libero_spatial 2; done
