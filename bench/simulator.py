@@ -23,8 +23,9 @@ given). Two ceilings beside them: `physics_procs_speedup`, the total raw `mj_ste
 processes stepping the scene at the same time over 1 process's (what the cores give physics
 alone: the most the worker pool's 2 / 1 can reach on this machine), and
 `policy_forward_ms_per_obs`, the policy's forward pass per observation at batch sizes 1-8 (what a
-worker would pay per step if it ran one forward pass over several envs). The policy is a `cpu`-preset checkpoint trained 5 steps on a synthetic pool (its
-competence does not matter: each step costs one forward pass).
+worker would pay per step if it ran one forward pass over several envs). The policy is a
+`cpu`-preset checkpoint trained 5 steps on a synthetic pool (its competence does not matter: each
+step costs one forward pass).
 """
 
 from __future__ import annotations
@@ -59,7 +60,8 @@ def random_episode(env, job):
     return env.t
 
 
-def raw_mj_steps_per_s(env, n: int) -> float:
+def scene_at_rest(env):
+    """A fresh MjData of the env's model at official state 0, the arm holding its initial pose."""
     import mujoco
 
     data = mujoco.MjData(env._model)
@@ -69,6 +71,13 @@ def raw_mj_steps_per_s(env, n: int) -> float:
     data.time, data.qpos[:], data.qvel[:] = state[0], state[1 : 1 + nq], state[1 + nq :]
     data.ctrl[:] = env._data.ctrl  # gravity-compensating torques of a holding arm
     mujoco.mj_forward(env._model, data)
+    return data
+
+
+def raw_mj_steps_per_s(env, n: int) -> float:
+    import mujoco
+
+    data = scene_at_rest(env)
     t0 = time.perf_counter()
     for _ in range(n):
         mujoco.mj_step(env._model, data)
@@ -127,13 +136,7 @@ def raw_mj_steps_for(env, seconds: float) -> float:
     """mj_step/s on the scene at rest (as `raw_mj_steps_per_s`), stepping for `seconds` of wall time."""
     import mujoco
 
-    data = mujoco.MjData(env._model)
-    env.reset(0)
-    state = env.get_state()
-    nq = env._model.nq
-    data.time, data.qpos[:], data.qvel[:] = state[0], state[1 : 1 + nq], state[1 + nq :]
-    data.ctrl[:] = env._data.ctrl
-    mujoco.mj_forward(env._model, data)
+    data = scene_at_rest(env)
     n, t0 = 0, time.perf_counter()
     while (elapsed := time.perf_counter() - t0) < seconds:
         for _ in range(100):
