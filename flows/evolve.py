@@ -231,9 +231,9 @@ def _round(
 
     per_task = per_task_of("official")
     per_task_perturbed = per_task_of("perturbed") if sr_perturbed else None
-    robustness = _robustness(cfg, rd, round_index, policy, index, note)
     history = [*history, sr["base"]]
     stop = round_index >= cfg.evolution.rounds or saturated(history, cfg.evolution.patience)
+    robustness = _robustness(cfg, rd, round_index, policy, index, note, last=stop)
     next_pool = selected = None
     if not stop and not cfg.evolution.grow_pool:  # the control: the next round retrains the same pool
         next_pool = pool
@@ -292,7 +292,7 @@ def _round(
     )
     if robustness is not None:
         say(f"round {round_index} robustness: {describe_robustness(robustness)}")
-        if round_index == 0:  # the same every round; said once, recorded in every round's record
+        if round_index == 0:  # the same every round; said once, recorded in every measuring round's record
             for variant, why in robustness["robustness_skipped"].items():
                 say(f"robustness: {variant} skipped: {why}")
     if selected is not None:
@@ -313,11 +313,14 @@ def _round(
     }
 
 
-def _robustness(cfg: RunConfig, rd: Path, round_index: int, policy: Artifact, index, note) -> dict | None:
+def _robustness(
+    cfg: RunConfig, rd: Path, round_index: int, policy: Artifact, index, note, last: bool
+) -> dict | None:
     """The round's robustness view (`robustness.variants`), base and EMA side by side: the round
     record's `success_rate_robustness` ({variant: {model: rate}}), `per_task_robustness` and
-    `robustness_skipped` ({variant: why}); None when the view is off."""
-    if not cfg.robustness.variants:
+    `robustness_skipped` ({variant: why}); None when the view is off, or not this round's
+    (`robustness.rounds: ends` and neither round 0 nor the `last` one)."""
+    if not cfg.robustness.measures(round_index, last):
         return None
     futures = {
         m: run_stage(

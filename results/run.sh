@@ -54,8 +54,16 @@ for seed in 0 1 2; do
   step cpu-baseline "$seed" libero_object 1
   step cpu-evolve "$seed" libero_object 1
 done
-for seed in 0 1 2; do step cpu-baseline "$seed" libero_object 2; done
 
 # Issue 19's comparison on libero_spatial, 3 seeds, at 2 shots: at 1 shot its round-0 policies
 # harvest about 0.5 successes per task per round (configs/sweeps/cpu-evolve.yaml).
 for seed in 0 1 2; do step cpu-evolve "$seed" libero_spatial 2; done
+
+# Issue 20's evidence on those checkpoints: the robustness view (LIBERO-PRO variants) at round 0 and
+# the last round of cpu-evolve's SEIL runs; only the evaluate-robustness stages run, the rest is
+# copied from the cpu-evolve runs (configs/sweeps/cpu-evolve-robustness.yaml: ~27 min a libero_object
+# seed, ~17 a libero_spatial one).
+for seed in 0 1 2; do step cpu-evolve-robustness "$seed" libero_object 1; done
+for seed in 0 1 2; do step cpu-evolve-robustness "$seed" libero_spatial 2; done
+
+for seed in 0 1 2; do step cpu-baseline "$seed" libero_object 2; done

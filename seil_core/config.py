@@ -293,6 +293,17 @@ class RobustnessSection(Section):
     episodes: int = pydantic.Field(
         10, ge=1, le=50, description="Episodes per task and variant, on the variant's initial states 0, 1, ..."
     )
+    rounds: Literal["every", "ends"] = pydantic.Field(
+        "every",
+        description="Which rounds get the view: 'every' round, or only the 'ends': round 0 (the baseline) and the "
+        "run's last round (SEIL; Table I's two methods), at about 1/(rounds+1) x 2 of the cost. A run later "
+        "resumed with more rounds has the view on its old last round too.",
+        **_schedule(),  # it picks the rounds that run the stage, not what the stage computes
+    )
+
+    def measures(self, round_index: int, last: bool) -> bool:
+        """Whether round `round_index` (`last`: the run stops after it) evaluates the view."""
+        return bool(self.variants) and (self.rounds == "every" or round_index == 0 or last)
 
     @pydantic.field_validator("variants")
     @classmethod

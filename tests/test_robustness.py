@@ -36,6 +36,20 @@ def test_the_view_is_off_by_default_and_keys_only_its_stage():
     assert STAGES["evaluate-robustness"].config_key(on)["robustness"] == {"variants": ["swap"], "episodes": 10}
 
 
+def test_rounds_ends_measures_round_0_and_the_last_and_keys_nothing():
+    from flows.stages import STAGES
+
+    every = RunConfig(robustness={"variants": ["swap"]})
+    ends = RunConfig(robustness={"variants": ["swap"], "rounds": "ends"})
+    # which rounds run the stage is scheduling: the stage computes the same thing either way
+    assert all(s.config_key(ends) == s.config_key(every) for s in STAGES.values())
+    assert [every.robustness.measures(k, last=k == 3) for k in range(4)] == [True] * 4
+    assert [ends.robustness.measures(k, last=k == 3) for k in range(4)] == [True, False, False, True]
+    assert not RunConfig(robustness={"rounds": "ends"}).robustness.measures(0, last=True)  # no variants: off
+    with pytest.raises(ValueError, match="rounds"):
+        RunConfig(robustness={"variants": ["swap"], "rounds": "last"})
+
+
 def _add_robustness(run_dir: Path, rates: list[float]) -> None:
     """A robustness view of variant swap (rate per round, base and EMA alike) into a run written by
     test_report.write_sweep: the summary's records and round-NNN/robustness-<model>.json."""
