@@ -41,3 +41,6 @@ selection:
 eval:
   episodes: 10
   eaug_magnitude: 0.03
+robustness:
+  variants: []
+  episodes: 10
