@@ -122,17 +122,29 @@ def main() -> None:
     for a in ARMS:
         p = OUT / a / "eval-base.json"
         if p.exists():
-            rows.append((f"{a} ({ARMS[a]})", {"official": json.loads(p.read_text())}))
-    ref = committed_eval(RUN, 2)["official"]
-    print("| arm | official view, base [95% Wilson] (n) | minus round 2, paired [95%] (pairs), verdict on 'higher' |")
-    print("|---|---|---|")
+            spec = ARMS[a]
+            how = f"from round {spec['init_from']}'s weights" if spec["init_from"] is not None else "scratch"
+            rows.append((f"`{a}`: pool {'89' if spec['pool'] == 0 else '167'}, seed {spec['seed']}, {spec['steps']} steps, {how}",
+                         {"official": json.loads(p.read_text())}))
+    refs = [committed_eval(RUN, 2)["official"], committed_eval(RUN, 1)["official"]]
+
+    def diff(r: dict, ref: dict) -> str:
+        d = paired_difference({0: pair_outcomes(episodes(r["official"]), episodes(ref))})
+        if d.mean == d.lo == d.hi == 0 and d.per_seed[0].a_only + d.per_seed[0].b_only == 0:
+            return "-"
+        return f"{100 * d.mean:+.1f} [{100 * d.lo:+.1f}, {100 * d.hi:+.1f}] (McNemar p {d.mcnemar_p:.2g}), {verdict(d.lo, d.hi)}"
+
+    print("Base model, official view, the run's 100 episodes (states 0-9 of each task); differences paired by")
+    print("episode, 95% bootstrap interval, verdict on 'higher'.")
+    print()
+    print("| arm | success [95% Wilson] (n) | minus round 2 | minus round 1 |")
+    print("|---|---|---|---|")
     for name, r in rows:
         eps = episodes(r["official"])
         k = sum(bool(e["success"]) for e in eps)
         lo, hi = wilson(k, len(eps))
-        d = paired_difference({0: pair_outcomes(episodes(r["official"]), episodes(ref))})
-        diff = f"{100 * d.mean:+.1f} [{100 * d.lo:+.1f}, {100 * d.hi:+.1f}] ({d.n_pairs}; McNemar p {d.mcnemar_p:.2g}), {verdict(d.lo, d.hi)}"
-        print(f"| {name} | {100 * k / len(eps):.1f} [{100 * lo:.1f}, {100 * hi:.1f}] ({len(eps)}) | {diff} |")
+        print(f"| {name} | {100 * k / len(eps):.1f} [{100 * lo:.1f}, {100 * hi:.1f}] ({len(eps)}) | "
+              f"{diff(r, refs[0])} | {diff(r, refs[1])} |")
 
 
 if __name__ == "__main__":

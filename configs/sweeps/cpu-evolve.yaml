@@ -21,6 +21,13 @@ run:
   evolution: {rounds: 2}
   rollout: {per_model: 12, mix: base-default-ema-eaug}
   selection: {k: 8}
+# `seil-finetune` / `control-finetune`: the same two with policy.retrain: finetune (rounds 1.. start from
+# the previous round's base and EMA weights), added after seed 0's round 2 fell to 48.0 with a fresh
+# training seed; re-trained from round 1's weights on the same pool it scored 68.0
+# (results/diagnose_round2.py). `retrain` is in no stage key of round 0 or of the round-0 harvest,
+# so these rows copy them from `seil` / `control` and compute rounds 1 and 2 only.
 rows:
   seil: {}
   control: {evolution: {grow_pool: false}}
+  seil-finetune: {policy: {retrain: finetune}}
+  control-finetune: {evolution: {grow_pool: false}, policy: {retrain: finetune}}

@@ -31,6 +31,9 @@ ORDERINGS = (
     ("+ selector > no selector", "seil", "evolve-maug-eaug"),
     # not the paper's: SEIL's gain over retraining the unchanged pool with the next training seed
     ("SEIL > control (pool not grown)", "seil", "control"),
+    # the same with policy.retrain: finetune in both rows, and what fine-tuning does to SEIL itself
+    ("SEIL > control, both fine-tuned", "seil-finetune", "control-finetune"),
+    ("SEIL fine-tuned > SEIL from scratch", "seil-finetune", "seil"),
     ("ascending > descending", "ascending", "descending"),
     ("descending > uniform", "descending", "uniform"),
     ("ascending > uniform", "ascending", "uniform"),
