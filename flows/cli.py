@@ -68,6 +68,61 @@ def exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
 
 
+def _die_with_parent() -> None:
+    """In the server's child process before it execs (Linux): SIGTERM it when the command that
+    started it dies, even by SIGKILL (prctl PR_SET_PDEATHSIG; the starting thread is the main one)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+
+
+@contextmanager
+def temporary_api() -> Iterator[str | None]:
+    """Prefect's temporary API server for one command, started by the command itself, outside its
+    process group, and stopped after the command's last logs and events are sent.
+
+    Prefect starts that server on first use as a child in the caller's process group, so a signal
+    to the whole group (a terminal's Ctrl-C, `kill -- -PGID`) stopped the server at once while the
+    run was still reporting to it: its log and event workers then retried the dead server for
+    minutes before the command could exit. Here the server is its own process group (the group's
+    signal reaches the command only, which unwinds as usual), it dies with the command (a SIGKILL
+    included), and on the way out the workers are drained while it still answers, then it is
+    stopped. A configured PREFECT_API_URL (a server you run, the UI's) is used as it is: None."""
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    if PREFECT_API_URL.value():
+        yield None
+        return
+    import subprocess
+    from unittest import mock
+
+    from prefect.server.api.server import SubprocessASGIServer
+
+    popen = subprocess.Popen
+
+    def own_group(*args, **kwargs):
+        return popen(*args, process_group=0, preexec_fn=_die_with_parent, **kwargs)
+
+    server = SubprocessASGIServer(port=SubprocessASGIServer().find_available_port())
+    with mock.patch("prefect.server.api.server.subprocess.Popen", own_group):
+        server.start()
+    os.environ["PREFECT_API_URL"] = server.api_url  # for the processes the command starts
+    try:
+        with temporary_settings(updates={PREFECT_API_URL: server.api_url}):
+            try:
+                yield server.api_url
+            finally:
+                from prefect.events.worker import EventsWorker
+                from prefect.logging.handlers import APILogWorker
+
+                for worker in (APILogWorker, EventsWorker):
+                    worker.drain_all(timeout=30)  # returns as soon as they are sent
+    finally:
+        os.environ.pop("PREFECT_API_URL", None)
+        server.stop()
+
+
 # ---------------------------------------------------------------------------------------- errors
 BAD_INPUT, FAILED = 2, 1
 
@@ -740,7 +795,7 @@ def evolve_cmd(
     exit_on_sigterm()
     from flows.evolve import evolve
 
-    with reported():
+    with reported(), temporary_api():
         summary = evolve(cfg, name=name or config.stem, root=root, dask_address=dask_address, dask_local=dask_local)
     typer.echo("")
     for r in summary["rounds"]:
@@ -819,7 +874,7 @@ def sweep_cmd(
     exit_on_sigterm()
     from flows.sweep import sweep
 
-    with reported():
+    with reported(), temporary_api():
         record = sweep(str(config), root=root, seeds=seeds, suites=suites, shots=shots)
     typer.echo("")
     for entry in record["runs"]:

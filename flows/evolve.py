@@ -313,9 +313,7 @@ def _round(
     }
 
 
-def _robustness(
-    cfg: RunConfig, rd: Path, round_index: int, policy: Artifact, index, note, last: bool
-) -> dict | None:
+def _robustness(cfg: RunConfig, rd: Path, round_index: int, policy: Artifact, index, note, last: bool) -> dict | None:
     """The round's robustness view (`robustness.variants`), base and EMA side by side: the round
     record's `success_rate_robustness` ({variant: {model: rate}}), `per_task_robustness` and
     `robustness_skipped` ({variant: why}); None when the view is off, or not this round's

@@ -63,13 +63,14 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
 
+    import torch
+
     from envs.eaug import EAug
     from seil_core.config import RunConfig
     from seil_core.evaluate import evaluate
     from seil_core.policy import read_checkpoint
     from seil_core.stats import pair_outcomes, paired_difference, verdict, wilson
     from seil_core.train import train
-    import torch
 
     cfg = RunConfig.from_yaml(ROOT / "results" / "runs" / RUN / "config.yaml")
     arms = [a for a in args.arms.split(",") if a]
@@ -111,28 +112,49 @@ def main() -> None:
             path = out / ("eval-base.json" if view == "official" else "eval-base-perturbed.json")
             if path.exists():
                 continue
-            r = evaluate(str(ckpt), cfg.suite, ema=False, tasks=cfg.tasks, episodes=cfg.eval.episodes, eaug=eaug,
-                         workers=args.workers, seed=cfg.seed, horizon=cfg.horizon, progress=None, sim=cfg.sim)
+            r = evaluate(
+                str(ckpt),
+                cfg.suite,
+                ema=False,
+                tasks=cfg.tasks,
+                episodes=cfg.eval.episodes,
+                eaug=eaug,
+                workers=args.workers,
+                seed=cfg.seed,
+                horizon=cfg.horizon,
+                progress=None,
+                sim=cfg.sim,
+            )
             print(f"{a} {view}: {r['mean_success_rate']:.1%} in {r['wall_seconds']:.0f} s", flush=True)
             path.write_text(json.dumps(r, indent=1))
 
-    rows = [("round 0 (pool 10, seed 0)", committed_eval(RUN, 0)), ("round 1 (pool 89, seed 1)", committed_eval(RUN, 1)),
-            ("round 2 (pool 167, seed 2)", committed_eval(RUN, 2)), ("control round 1 (pool 10, seed 1)", committed_eval(CONTROL, 1)),
-            ("control round 2 (pool 10, seed 2)", committed_eval(CONTROL, 2))]
+    rows = [
+        ("round 0 (pool 10, seed 0)", committed_eval(RUN, 0)),
+        ("round 1 (pool 89, seed 1)", committed_eval(RUN, 1)),
+        ("round 2 (pool 167, seed 2)", committed_eval(RUN, 2)),
+        ("control round 1 (pool 10, seed 1)", committed_eval(CONTROL, 1)),
+        ("control round 2 (pool 10, seed 2)", committed_eval(CONTROL, 2)),
+    ]
     for a in ARMS:
         p = OUT / a / "eval-base.json"
         if p.exists():
             spec = ARMS[a]
             how = f"from round {spec['init_from']}'s weights" if spec["init_from"] is not None else "scratch"
-            rows.append((f"`{a}`: pool {'89' if spec['pool'] == 0 else '167'}, seed {spec['seed']}, {spec['steps']} steps, {how}",
-                         {"official": json.loads(p.read_text())}))
+            rows.append(
+                (
+                    f"`{a}`: pool {'89' if spec['pool'] == 0 else '167'}, seed {spec['seed']}, "
+                    f"{spec['steps']} steps, {how}",
+                    {"official": json.loads(p.read_text())},
+                )
+            )
     refs = [committed_eval(RUN, 2)["official"], committed_eval(RUN, 1)["official"]]
 
     def diff(r: dict, ref: dict) -> str:
         d = paired_difference({0: pair_outcomes(episodes(r["official"]), episodes(ref))})
         if d.mean == d.lo == d.hi == 0 and d.per_seed[0].a_only + d.per_seed[0].b_only == 0:
             return "-"
-        return f"{100 * d.mean:+.1f} [{100 * d.lo:+.1f}, {100 * d.hi:+.1f}] (McNemar p {d.mcnemar_p:.2g}), {verdict(d.lo, d.hi)}"
+        interval = f"{100 * d.mean:+.1f} [{100 * d.lo:+.1f}, {100 * d.hi:+.1f}]"
+        return f"{interval} (McNemar p {d.mcnemar_p:.2g}), {verdict(d.lo, d.hi)}"
 
     print("Base model, official view, the run's 100 episodes (states 0-9 of each task); differences paired by")
     print("episode, 95% bootstrap interval, verdict on 'higher'.")
@@ -143,8 +165,10 @@ def main() -> None:
         eps = episodes(r["official"])
         k = sum(bool(e["success"]) for e in eps)
         lo, hi = wilson(k, len(eps))
-        print(f"| {name} | {100 * k / len(eps):.1f} [{100 * lo:.1f}, {100 * hi:.1f}] ({len(eps)}) | "
-              f"{diff(r, refs[0])} | {diff(r, refs[1])} |")
+        print(
+            f"| {name} | {100 * k / len(eps):.1f} [{100 * lo:.1f}, {100 * hi:.1f}] ({len(eps)}) | "
+            f"{diff(r, refs[0])} | {diff(r, refs[1])} |"
+        )
 
 
 if __name__ == "__main__":

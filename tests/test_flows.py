@@ -163,11 +163,51 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
-def test_sigterm_stops_the_run_and_its_prefect_server(tmp_path):
-    """`kill` (SIGTERM) mid-stage: the command exits with 143 and leaves nothing running in its
-    process group (Prefect's temporary server included); the next run resumes as after a crash."""
+def _servers_of(pid: int) -> list[int]:
+    """The Prefect API servers (uvicorn) that process `pid` started: its children running one."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (entry / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == pid and b"uvicorn" in cmd and b"prefect.server" in cmd:
+            found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie is dead: it only waits for its parent to reap it
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.parametrize(
+    "how",
+    [
+        # `kill PID`: the command exits with 143; the next run resumes as after a crash
+        (signal.SIGTERM, "process", 143),
+        # a terminal's Ctrl-C: SIGINT to the whole group. The server used to be in that group: it
+        # died at once and the run retried its reports to it for minutes (README, known bug, before)
+        (signal.SIGINT, "group", 130),
+        (signal.SIGTERM, "group", 143),
+    ],
+    ids=["kill", "ctrl-c", "group-sigterm"],
+)
+def test_a_signal_stops_the_run_and_its_prefect_server(tmp_path, how):
+    """A signal mid-stage: the command exits within 60 s with 128 + the signal and leaves nothing
+    running, neither in its process group nor Prefect's temporary server (in a group of its own,
+    so that the group's signal reaches the command only)."""
+    sig, target, code = how
     (tmp_path / "tiny.yaml").write_text(TINY)
     env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env.pop("PREFECT_API_URL", None)
     policy = tmp_path / "art" / "runs" / "tiny" / "round-000" / "policy.stage.json"
     proc = _evolve(tmp_path, env)
     deadline = time.monotonic() + 600
@@ -175,21 +215,60 @@ def test_sigterm_stops_the_run_and_its_prefect_server(tmp_path):
         assert proc.poll() is None, proc.stdout.read()
         assert time.monotonic() < deadline, "round 0's policy never finished"
         time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
+    servers = _servers_of(proc.pid)
     try:
+        (os.killpg if target == "group" else os.kill)(proc.pid, sig)
+        start = time.monotonic()
         rc = proc.wait(120)
+        took = time.monotonic() - start
         deadline = time.monotonic() + 30
-        while _group_alive(proc.pid) and time.monotonic() < deadline:
+        while (_group_alive(proc.pid) or any(map(_alive, servers))) and time.monotonic() < deadline:
             time.sleep(0.5)
         left = _group_alive(proc.pid)
+        servers_left = [s for s in servers if _alive(s)]
     finally:
         if _group_alive(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
-    assert rc == 143, proc.stdout.read()
-    assert not left, "processes of the killed run were still running 30 s after it exited"
-    out, _ = _evolve(tmp_path, env).communicate(timeout=900)
-    assert "round 1: SR base" in out, out
-    assert _cached(tmp_path / "art" / "runs" / "tiny")["r0:train-policy"]
+        for s in servers:
+            if _alive(s):
+                os.kill(s, signal.SIGKILL)
+    out = proc.stdout.read()
+    assert len(servers) == 1, f"the run's Prefect servers: {servers}"
+    assert rc == code and took < 60, f"exit {rc} after {took:.0f} s\n{out}"
+    assert not left, "processes of the stopped run were still running 30 s after it exited"
+    assert not servers_left, f"its Prefect server {servers_left} was still running 30 s after it exited"
+    if target == "process":
+        out, _ = _evolve(tmp_path, env).communicate(timeout=900)
+        assert "round 1: SR base" in out, out
+        assert _cached(tmp_path / "art" / "runs" / "tiny")["r0:train-policy"]
+
+
+def test_sigkill_takes_the_prefect_server_with_it(tmp_path):
+    """SIGKILL to the command (no Python unwinds): its Prefect server, in a group of its own, still
+    stops (the kernel signals it when its parent dies: flows.cli._die_with_parent)."""
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    env = {**os.environ, "PREFECT_HOME": prefect_home(tmp_path), "PREFECT_LOGGING_LEVEL": "WARNING"}
+    env.pop("PREFECT_API_URL", None)
+    proc = _evolve(tmp_path, env)
+    deadline = time.monotonic() + 600
+    while not (servers := _servers_of(proc.pid)):
+        assert proc.poll() is None, proc.stdout.read()
+        assert time.monotonic() < deadline, "no Prefect server started"
+        time.sleep(0.2)
+    try:
+        proc.kill()
+        proc.wait(30)
+        deadline = time.monotonic() + 30
+        while any(map(_alive, servers)) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        left = [s for s in servers if _alive(s)]
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+        for s in servers:
+            if _alive(s):
+                os.kill(s, signal.SIGKILL)
+    assert not left, f"the Prefect server {left} outlived its SIGKILLed command by 30 s"
 
 
 STUCK_EVALUATIONS = """\
