@@ -36,6 +36,7 @@ import os  # noqa: E402
 import shutil  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import numpy as np  # noqa: E402
@@ -269,10 +270,13 @@ def policy_steps_per_s(env, runner, task: int, steps: int) -> float:
     return steps / elapsed
 
 
-def worker_rss_mb(suite: str, task: int, ckpt: str) -> float:
-    """VmRSS of a pool worker after an evaluation-style episode: policy loaded, no rendering, the
-    scene built without textures (seil_core.evaluate's jobs in `state` mode)."""
-    from memory import read_memory
+def worker_memory_mb(suite: str, task: int, ckpt: str) -> dict:
+    """The memory of a pool worker after an evaluation-style episode: policy loaded, no rendering,
+    the scene built without textures (seil_core.evaluate's jobs in `state` mode). VmRSS counts the
+    shared libraries' resident pages in full in every worker; USS is what the worker alone holds
+    (what each more worker adds), Pss its fair share of the shared pages; `libraries`: the resident
+    MB of some telling shared libraries (bench/memory.py)."""
+    from memory import mapped_libraries, read_memory
 
     from envs.workers import Job, WorkerPool
     from seil_core.actors import resolve_policy
@@ -283,7 +287,39 @@ def worker_rss_mb(suite: str, task: int, ckpt: str) -> float:
     with WorkerPool(1, policy_episode, timeout_s=600) as pool:
         [r] = pool.run([Job(suite, task, init_state=0, payload=spec, textures=False)])
         assert r.ok, r.error
-        return read_memory(r.worker_pid)["VmRSS"]
+        m = read_memory(r.worker_pid)
+        keys = ("VmRSS", "RssAnon", "RssFile", "USS", "Pss", "VmHWM")
+        libraries = mapped_libraries(r.worker_pid, ("libtorch", "llvmlite", "libLLVM", "cv2", "libEGL", "dri"))
+        return {k: round(m[k], 1) for k in keys} | {"libraries": libraries}
+
+
+def worker_rss_mb(suite: str, task: int, ckpt: str) -> float:
+    """VmRSS of a pool worker after an evaluation-style episode (`worker_memory_mb`)."""
+    return worker_memory_mb(suite, task, ckpt)["VmRSS"]
+
+
+def memory_only(suites: list[str], task: int, out: str | None) -> dict:
+    """`--memory-only`: each suite's `worker_memory_mb`, nothing timed (so a busy machine gives the
+    same figures), and the memory one worker per core would take on a 16-core machine: 16 x USS +
+    the shared libraries' pages once (RssFile: an upper bound of what the workers share)."""
+    workdir = tempfile.mkdtemp(prefix="seil-bench-memory-")
+    per_suite = {}
+    for suite in suites:
+        ckpt, _ = suite_policy(suite, task, workdir)
+        m = worker_memory_mb(suite, task, ckpt)
+        m["workers_16_mb"] = round(16 * m["USS"] + m["RssFile"], 1)
+        per_suite[suite] = m
+        print(
+            f"  {suite}: worker VmRSS {m['VmRSS']:.0f} MB (anonymous {m['RssAnon']:.0f}, file-backed "
+            f"{m['RssFile']:.0f}), USS {m['USS']:.0f}, PSS {m['Pss']:.0f}; libraries {m['libraries']}; "
+            f"16 workers about {m['workers_16_mb'] / 1024:.1f} GB",
+            flush=True,
+        )
+    result = {"worker_memory_mb": per_suite, "task": task}
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(result, indent=1))
+    return result
 
 
 def suite_policy(suite: str, task: int, workdir: str):
@@ -310,8 +346,13 @@ def main(argv=None) -> dict:
     ap.add_argument("--length", type=int, default=100, help="steps per worker episode")
     ap.add_argument("--physics-s", type=float, default=5.0, help="seconds of mj_step per process, 1 vs 2")
     ap.add_argument("--out", help="also write the figures as JSON here")
+    ap.add_argument(
+        "--memory-only", action="store_true", help="only each suite's worker memory (VmRSS, USS, PSS; nothing timed)"
+    )
     args = ap.parse_args(argv)
     args.suite = args.suites[0]
+    if args.memory_only:
+        return memory_only(args.suites, args.task, args.out)
 
     rows = []  # (what, value, unit, is_rate, raw mj_step/s around it)
     per_suite = {}
@@ -361,7 +402,8 @@ def main(argv=None) -> dict:
             row[f"physics_procs_{n}_mj_steps_per_s"] = physics_procs_steps_per_s(suite, args.task, n, args.physics_s)
         row["physics_procs_speedup"] = row["physics_procs_2_mj_steps_per_s"] / row["physics_procs_1_mj_steps_per_s"]
         row["workers_speedup_of_ceiling"] = row["workers_speedup"] / row["physics_procs_speedup"]
-        row["worker_rss_mb"] = worker_rss_mb(suite, args.task, ckpt)
+        row["worker_memory_mb"] = worker_memory_mb(suite, args.task, ckpt)
+        row["worker_rss_mb"] = row["worker_memory_mb"]["VmRSS"]
         # the issue's names for the same figures
         row["physics_limit_steps_per_s"] = limit
         row["state_steps_per_s"] = {"fast": fast, "exact": exact}
