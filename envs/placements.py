@@ -7,6 +7,15 @@ draws a new scene the way LIBERO made its official ones: the problem env's non-d
 (`BDDLBaseDomain._reset_internal`: the open/close and on/off joint samplers, then the
 placement initializer over the BDDL regions, then the placements conditioned on sites and on
 other objects), under the global numpy RNG seeded with `seed` (the caller's RNG state is kept).
+The arm starts from its nominal pose plus robosuite's initialisation noise, gaussian 0.02 rad per
+joint (`ARM_NOISE`), as in LIBERO's official states, which its BDDL domain made with robosuite's
+"default" noise (their arm joints spread 0.018-0.021 rad about the nominal pose, libero_object task
+0). LIBERO's env wrapper, which this project's env is, builds the robot with no noise, so until
+this was added every demo and rollout started with the arm exactly at the nominal pose while the
+evaluation's states did not: a round-0 libero_object policy scored 75 of 100 official states as
+they are and 90 of the same states with the arm set to the nominal pose
+(results/diagnose_start_pose.py). Same seed, same draws: the noise only scales the numbers
+robosuite already drew, so the objects land where they did before.
 Two things differ from LIBERO's reset:
 - fixtures (cabinets, stoves, racks...) keep the poses every env of the task has
   (`envs.libero_env.FIXTURE_SEED`): their samplers return those poses instead of drawing, so the
@@ -42,6 +51,7 @@ if TYPE_CHECKING:
     from envs.libero_env import LiberoEnv
 
 MIN_DISTANCE = 0.01  # m: the most a refusal threshold can be (module docstring)
+ARM_NOISE = 0.02  # rad, gaussian per arm joint: robosuite's "default" initialization_noise, LIBERO's
 MAX_DRAWS = 50  # redraws before giving up (the message names the task and the seed)
 
 
@@ -96,6 +106,21 @@ def nearest_official(env: LiberoEnv, state: np.ndarray) -> tuple[int, float]:
     d = scene_distance(official, object_xy(env, state)[0])
     i = int(np.argmin(d))
     return i, float(d[i])
+
+
+@contextmanager
+def _arm_noise(env: LiberoEnv):
+    # The robots' initialisation noise as LIBERO's official states had it (ARM_NOISE), for the one
+    # reset that draws a placement; restored afterwards (episodes then start from the drawn state).
+    robots = env.raw.robots
+    before = [r.initialization_noise for r in robots]
+    for r in robots:
+        r.initialization_noise = {"magnitude": ARM_NOISE, "type": "gaussian"}
+    try:
+        yield
+    finally:
+        for r, noise in zip(robots, before):
+            r.initialization_noise = noise
 
 
 @contextmanager
@@ -160,7 +185,7 @@ def sample_placement(env: LiberoEnv, seed: int, *, min_distance: float | None = 
         rng_state = np.random.get_state()
         np.random.seed(draw_seed)
         try:
-            with quiet_stdout(), _fixed_fixtures(env):
+            with quiet_stdout(), _fixed_fixtures(env), _arm_noise(env):
                 raw.deterministic_reset = False
                 raw.reset()
         except RandomizationError as e:

@@ -30,33 +30,30 @@ step() {  # step SWEEP SEED [SUITE [SHOTS]]
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
 
-# Issue 18's protocol: demos and rollouts from fresh placements, evaluation on official states 0-9
-# (10 episodes per task and view). First Table I's baseline cells (round 0) beside the old protocol's
-# (demos from evaluation states), libero_object then libero_spatial, one seed of each at a time. The
-# records made under the old protocol are in results/archive/old-protocol/ (their README says why);
-# the SEIL rows, the controls and the ablations are re-made under this protocol with the harvesting
-# loop (issue 19). A step whose runs are all committed in results/, finished by the current stage
-# code, is skipped (artifacts/ is a cache; a fresh clone has none).
-# A step is one seed of one suite at one shot count (~15-20 min on a quiet 2-core machine: the two
-# rows' demos, training and evaluation). libero_spatial first, 1 shot then 2: its cells are the ones
-# still owed. libero_object's placements did not change with the fixture fix (envs/placements.py),
-# so its re-made runs are expected to equal the committed ones episode for episode (the stage code
-# changed, so the sweep re-makes them rather than trust that).
-for shots in 1 2; do
-  for seed in 0 1 2; do step cpu-baseline "$seed" libero_spatial "$shots"; done
-done
-
-# Then libero_object seed by seed: its 1-shot baseline cell re-made, and issue 19's main comparison
-# for that seed (configs/sweeps/cpu-evolve.yaml: baseline, i.e. round 0, copied from that cpu-baseline
-# run through the stage index, vs SEIL at rounds 1 and 2 vs the control; both rows, ~34 min on a
-# quiet 2-core machine, results/README.md "Next"), so the evolution's evidence lands a seed at a time.
+# Issue 18's protocol: demos and rollouts from fresh placements (the arm with LIBERO's initialisation
+# noise, as in the official states: envs/placements.py ARM_NOISE), evaluation on official states 0-9
+# (10 episodes per task and view). The records made before that fix are in
+# results/archive/nominal-arm/ (its README says why), those of the old protocol (demos from evaluation
+# states) in results/archive/old-protocol/. A step is one seed of one sweep at one suite and shot
+# count; a step whose runs are all committed in results/, finished by the current stage code, is
+# skipped (artifacts/ is a cache; a fresh clone has none).
+#
+# First libero_object seed by seed: its 1-shot baseline cell (cpu-baseline: both rows, ~12 min on a
+# quiet 2-core machine) and issue 19's comparison for that seed (configs/sweeps/cpu-evolve.yaml:
+# baseline = round 0, copied from that cpu-baseline run through the stage index, vs SEIL at rounds 1
+# and 2 vs the control, each from scratch and fine-tuned; ~70 min a seed), so the evolution's
+# evidence lands a seed at a time.
 for seed in 0 1 2; do
   step cpu-baseline "$seed" libero_object 1
   step cpu-evolve "$seed" libero_object 1
 done
 
-# Issue 19's comparison on libero_spatial, 3 seeds, at 2 shots: at 1 shot its round-0 policies
-# harvest about 0.5 successes per task per round (configs/sweeps/cpu-evolve.yaml).
+# libero_spatial's baseline cells (1 and 2 shots, ~18 min a step), then issue 19's comparison on
+# libero_spatial at 2 shots: at 1 shot its round-0 policies harvested about 0.5 successes per task
+# per round before the fix (configs/sweeps/cpu-evolve.yaml).
+for shots in 1 2; do
+  for seed in 0 1 2; do step cpu-baseline "$seed" libero_spatial "$shots"; done
+done
 for seed in 0 1 2; do step cpu-evolve "$seed" libero_spatial 2; done
 
 # Issue 20's evidence on those checkpoints: the robustness view (LIBERO-PRO variants) at round 0 and

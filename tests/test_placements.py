@@ -42,6 +42,33 @@ def test_placements_are_seeded_new_and_leave_the_fixtures(goal_env):
 
 
 @pytest.mark.slow
+def test_the_arm_starts_with_the_official_states_noise_and_the_objects_where_they_were(goal_env):
+    """The official states' arm joints spread about the nominal pose by robosuite's default noise
+    (gaussian 0.02 rad); fresh placements draw the same noise, and only the arm differs from a
+    draw without it (the noise scales numbers robosuite draws anyway)."""
+    from envs import placements
+
+    env = goal_env
+    cols = [1 + int(i) for i in env.raw.robots[0]._ref_joint_pos_indexes]
+    nominal = np.asarray(env.raw.robots[0].init_qpos)
+    official = init_states("libero_goal", 1)[:, cols] - nominal
+    drawn = np.stack([sample_placement(env, s)[0] for s in range(30)])
+    arm = drawn[:, cols] - nominal
+    for spread in (official.std(axis=0), arm.std(axis=0)):
+        assert (0.01 < spread).all() and (spread < 0.03).all(), spread
+    assert env.raw.robots[0].initialization_noise["magnitude"] == 0.0  # restored: episodes add none
+    quiet = placements.ARM_NOISE
+    try:
+        placements.ARM_NOISE = 0.0
+        still = np.stack([sample_placement(env, s)[0] for s in range(3)])
+    finally:
+        placements.ARM_NOISE = quiet
+    np.testing.assert_array_equal(still[:, cols], np.broadcast_to(nominal, (3, len(cols))))
+    others = np.setdiff1d(np.arange(drawn.shape[1]), cols)
+    np.testing.assert_array_equal(still[:, others], drawn[:3, others])
+
+
+@pytest.mark.slow
 def test_reset_from_a_placement_is_reproducible_and_recorded(goal_env):
     env = goal_env
     env.reset(placement=5)

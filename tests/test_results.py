@@ -36,6 +36,11 @@ INTERVAL_RUNS = (
 )
 
 
+# the folders whose cpu-baseline runs results/replay.py splits (the records from before the arm-noise
+# fix of the fresh placements are archived; results/runs holds those re-made since)
+REPLAY_RUNS = ("results/runs", "results/archive/nominal-arm/runs")
+
+
 def _reported() -> set[str]:
     """Every line of a committed report, and of results/intervals.py's and results/replay.py's tables
     of the committed records."""
@@ -46,8 +51,9 @@ def _reported() -> set[str]:
     for runs, folder in INTERVAL_RUNS:
         cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs, "--dir", str(REPO / folder)]
         lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
-    cmd = [sys.executable, str(REPO / "results" / "replay.py")]
-    lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
+    for runs in REPLAY_RUNS:
+        cmd = [sys.executable, str(REPO / "results" / "replay.py"), "--dir", str(REPO / runs)]
+        lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
     return lines
 
 
