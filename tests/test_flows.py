@@ -188,6 +188,15 @@ def _alive(pid: int) -> bool:
     return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
+def _kill_leftovers(pgid: int, servers: list[int]) -> None:
+    """What a failed test would leave running: the run's process group and its servers."""
+    if _group_alive(pgid):
+        os.killpg(pgid, signal.SIGKILL)
+    for s in servers:
+        if _alive(s):
+            os.kill(s, signal.SIGKILL)
+
+
 @pytest.mark.parametrize(
     "how",
     [
@@ -227,11 +236,7 @@ def test_a_signal_stops_the_run_and_its_prefect_server(tmp_path, how):
         left = _group_alive(proc.pid)
         servers_left = [s for s in servers if _alive(s)]
     finally:
-        if _group_alive(proc.pid):
-            os.killpg(proc.pid, signal.SIGKILL)
-        for s in servers:
-            if _alive(s):
-                os.kill(s, signal.SIGKILL)
+        _kill_leftovers(proc.pid, servers)
     out = proc.stdout.read()
     assert len(servers) == 1, f"the run's Prefect servers: {servers}"
     assert rc == code and took < 60, f"exit {rc} after {took:.0f} s\n{out}"
@@ -263,11 +268,7 @@ def test_sigkill_takes_the_prefect_server_with_it(tmp_path):
             time.sleep(0.5)
         left = [s for s in servers if _alive(s)]
     finally:
-        if _group_alive(proc.pid):
-            os.killpg(proc.pid, signal.SIGKILL)
-        for s in servers:
-            if _alive(s):
-                os.kill(s, signal.SIGKILL)
+        _kill_leftovers(proc.pid, servers)
     assert not left, f"the Prefect server {left} outlived its SIGKILLed command by 30 s"
 
 
