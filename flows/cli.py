@@ -77,6 +77,16 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
 
 
+def warm_stage_codes() -> None:
+    """Hash every stage's code now (flows.stages.stage_codes parses the project's sources once per
+    process), before Prefect's server and its log and event threads start: CPython 3.11's
+    `ast.parse` can fail with "SystemError: AST constructor recursion depth mismatch" when another
+    thread builds AST objects at the same time (seen in CI at the first stage of a run)."""
+    from flows.stages import stage_codes
+
+    stage_codes()
+
+
 @contextmanager
 def temporary_api() -> Iterator[str | None]:
     """Prefect's temporary API server for one command, started by the command itself, outside its
@@ -795,6 +805,7 @@ def evolve_cmd(
     exit_on_sigterm()
     from flows.evolve import evolve
 
+    warm_stage_codes()
     with reported(), temporary_api():
         summary = evolve(cfg, name=name or config.stem, root=root, dask_address=dask_address, dask_local=dask_local)
     typer.echo("")
@@ -874,6 +885,7 @@ def sweep_cmd(
     exit_on_sigterm()
     from flows.sweep import sweep
 
+    warm_stage_codes()
     with reported(), temporary_api():
         record = sweep(str(config), root=root, seeds=seeds, suites=suites, shots=shots)
     typer.echo("")

@@ -195,6 +195,7 @@ def _round(
         )
         return artifact
 
+    finetune = cfg.policy.retrain == "finetune"
     policy = note(
         "train-policy",
         *_result(
@@ -204,7 +205,8 @@ def _round(
                 rd / "policy",
                 label=f"train-policy r{round_index}",
                 params={"round": round_index},
-                inputs={"pool": pool, **({"previous": previous} if cfg.policy.retrain == "finetune" else {})},
+                # round 0 has no previous round: its key is the scratch row's, so the rows share it
+                inputs={"pool": pool, **({"previous": previous} if finetune and previous is not None else {})},
                 index=index,
             )
         ),

@@ -126,6 +126,7 @@ def main() -> None:
                 sim=cfg.sim,
             )
             print(f"{a} {view}: {r['mean_success_rate']:.1%} in {r['wall_seconds']:.0f} s", flush=True)
+            r["policy"] = str(Path(r["policy"]).resolve().relative_to(ROOT))  # records hold no absolute paths
             path.write_text(json.dumps(r, indent=1))
 
     rows = [

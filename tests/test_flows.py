@@ -39,6 +39,9 @@ def _evolve(tmp_path, env, **popen):
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,
+        # SIGINT as a terminal's shell leaves it: pytest-xdist's workers ignore it, and Python then
+        # installs no KeyboardInterrupt handler in the children they start
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         **popen,
     )
 
@@ -378,3 +381,12 @@ def test_a_round_with_the_mix_all_fine_tuning_and_scaled_steps(tmp_path):
 
     per_round = report(run_dir, tmp_path / "report").split("## Per round")[1]
     assert "M_aug exactly one (%)" in per_round and "/4, default/default)" in per_round
+    # round 0 has nothing to fine-tune: a from-scratch run of the same config shares its round 0
+    (tmp_path / "scratch.yaml").write_text(
+        text.replace("retrain: finetune", "retrain: scratch").replace("rounds: 1", "rounds: 0")
+    )
+    cmd = [*proc.args[:3], str(tmp_path / "scratch.yaml"), "--name", "scratch", *proc.args[6:]]
+    done = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout + done.stderr
+    (s0,) = json.loads((tmp_path / "art" / "runs" / "scratch" / "summary.json").read_text())["rounds"]
+    assert s0["stages"]["train-policy"]["reused_from"] == "../tiny/round-000/policy", s0["stages"]
