@@ -64,3 +64,13 @@ for seed in 0 1 2; do step cpu-evolve-robustness "$seed" libero_object 1; done
 for seed in 0 1 2; do step cpu-evolve-robustness "$seed" libero_spatial 2; done
 
 for seed in 0 1 2; do step cpu-baseline "$seed" libero_object 2; done
+
+# Issue 19's ablations on libero_object at 1 shot, one round each, on cpu-evolve's harvest; round 0,
+# `seil` and `control` are copied from cpu-baseline / cpu-evolve through the stage index. The
+# component rows (~8 min a row a seed), the rollouts-per-round sizes 12 and 48 (`rollouts-12` is the
+# `evolve-eaug` row; `rollouts-48` ~15 min a seed), the four selection schemes at seed 0 (~5 min a row).
+for seed in 0 1 2; do
+  step cpu-components "$seed" libero_object 1
+  step cpu-rollouts "$seed" libero_object 1
+done
+step cpu-schemes 0 libero_object 1
