@@ -1,6 +1,6 @@
 """Issue 19's round-2 diagnosis on cpu-evolve libero_object 1 shot seed 0: why did SEIL's round 2
 (pool 167 episodes, training seed 2, 2000 steps from scratch) score 48.0 where its round 1 (pool 89,
-seed 1) scored 74.0?
+seed 1) scored 74.0? (The run made before the arm-noise fix, archived in results/archive/nominal-arm/.)
 
 Each arm retrains the base and EMA models on a committed pool with the run's own stage functions'
 settings (seil_core.train.train with the run's policy section, one thread) and evaluates the base
@@ -48,8 +48,14 @@ def pool_path(round_: int) -> Path:
     return ART / "runs" / RUN / f"round-{round_:03d}" / "pool.zarr"
 
 
+# the runs it diagnosed were made before the arm-noise fix (envs/placements.py ARM_NOISE) and are archived;
+# results/runs/ holds their re-made successors, whose pools and evaluations are other ones
+RUNS = ROOT / "results" / "archive" / "nominal-arm" / "runs"
+POOL_EPISODES = {0: 89, 1: 167}  # the archived run's pools after rounds 0 and 1
+
+
 def committed_eval(run: str, round_: int) -> dict:
-    return json.loads((ROOT / "results" / "runs" / run / f"round-{round_:03d}" / "eval-base.json").read_text())
+    return json.loads((RUNS / run / f"round-{round_:03d}" / "eval-base.json").read_text())
 
 
 def episodes(result: dict) -> list[dict]:
@@ -70,9 +76,10 @@ def main() -> None:
     from seil_core.evaluate import evaluate
     from seil_core.policy import read_checkpoint
     from seil_core.stats import pair_outcomes, paired_difference, verdict, wilson
+    from seil_core.store import open_finished
     from seil_core.train import train
 
-    cfg = RunConfig.from_yaml(ROOT / "results" / "runs" / RUN / "config.yaml")
+    cfg = RunConfig.from_yaml(RUNS / RUN / "config.yaml")
     arms = [a for a in args.arms.split(",") if a]
     for a in arms:
         if a not in ARMS:
@@ -83,8 +90,11 @@ def main() -> None:
         out.mkdir(parents=True, exist_ok=True)
         ckdir = ART / "diagnose" / "round2" / a
         pool = pool_path(spec["pool"])
-        if not pool.exists():
-            sys.exit(f"{pool}: missing; re-run `bash results/run.sh` (cpu-evolve seed 0) to make it")
+        if not pool.exists() or len(open_finished(str(pool))) != POOL_EPISODES[spec["pool"]]:
+            sys.exit(
+                f"{pool}: missing, or not the archived run's pool ({POOL_EPISODES[spec['pool']]} episodes): the "
+                "run was re-made after the arm-noise fix; its committed arms are in results/diagnose/round2/"
+            )
         init = None
         if spec["init_from"] is not None:
             init = str(ART / "runs" / RUN / f"round-{spec['init_from']:03d}" / "policy" / "checkpoint-2000.pt")

@@ -576,6 +576,22 @@ def test_control_row_is_paired_with_seil_by_seed(tmp_path: Path):
     ]
 
 
+def test_control_rows_are_checked_against_their_own_round_0(tmp_path: Path):
+    """`control` and `control-finetune` (and `seil-finetune`) against the round 0 of the same runs:
+    what a new training seed, more steps, or fine-tuned SEIL does to the baseline. Round 0 at 40
+    (last_rounds), the control's last round 0.3 / 0.4 (-10, +0), the fine-tuned control's 0.6 / 0.8
+    (+20, +40); rows without such runs get no claim."""
+    runs = last_rounds({"seil": {0: 0.5}, "control": {0: 0.3, 1: 0.4}, "control-finetune": {0: 0.6, 1: 0.8}})
+    folder = write_sweep(tmp_path, "control", ["seil", "control", "control-finetune"], runs)
+    found = section(markdown(folder), "## Against the paper's orderings")
+    fell = table_row(found, "control > baseline (new training seeds, same pool)")
+    assert fell[4:7] == ["35.0 / 40.0", "0: 30.0 / 40.0 (-10.0); 1: 40.0 / 40.0 (+0.0)", "40 (2)"]
+    rose = table_row(found, "control fine-tuned > baseline (more steps, same pool)")
+    assert rose[4:7] == ["70.0 / 40.0", "0: 60.0 / 40.0 (+20.0); 1: 80.0 / 40.0 (+40.0)", "40 (2)"]
+    assert rose[9] == "agrees"
+    assert "SEIL fine-tuned > baseline" not in found  # no seil-finetune row
+
+
 def test_runs_without_episode_records_say_so(sweep_dir: Path, tmp_path: Path):
     """A run folder with its summary but no eval-<model>.json: its cells fall back to the summaries'
     rates, saying so, and an ordering on it is not checked, naming the seed and why."""

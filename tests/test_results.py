@@ -4,6 +4,7 @@ section is a line of a committed report."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -42,12 +43,16 @@ REPLAY_RUNS = ("results/runs", "results/archive/nominal-arm/runs")
 
 
 def _reported() -> set[str]:
-    """Every line of a committed report, and of results/intervals.py's and results/replay.py's tables
-    of the committed records."""
+    """Every line of a committed report, of a diagnosis script's committed table, and of
+    results/intervals.py's and results/replay.py's tables of the committed records."""
     import subprocess
     import sys
 
     lines = {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
+    # the diagnosis scripts' committed tables (results/diagnose_*.py write results/diagnose/<name>/table.md)
+    lines |= {
+        line for table in (REPO / "results" / "diagnose").glob("*/table.md") for line in table.read_text().splitlines()
+    }
     for runs, folder in INTERVAL_RUNS:
         cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs, "--dir", str(REPO / folder)]
         lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
@@ -74,7 +79,7 @@ def test_results_readme_tables_come_from_committed_reports():
     rows = [
         line
         for line in _table_rows((REPO / "results" / "README.md").read_text())
-        if "(3)" in line or "(1)" in line or " ep.) " in line or "(n=" in line
+        if re.search(r" \(\d+\) \|", line) or " ep.) " in line or "(n=" in line  # "200 (2) |": pairs (seeds)
     ]
     assert len(rows) >= 4, "no result tables in results/README.md"
     stray = [line for line in rows if line not in _reported()]

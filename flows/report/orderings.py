@@ -41,6 +41,14 @@ ORDERINGS = (
     # baseline, against demos from fresh placements (configs/sweeps/cpu-baseline.yaml)
     ("demos from evaluation states > from fresh placements", "baseline-official", "baseline"),
 )
+# Rows other than Table I's compared with their own round 0 (their last round against the baseline
+# they started from, same runs): what a new training seed alone, more steps on the demos alone, and
+# SEIL fine-tuned each do to round 0's policy (configs/sweeps/cpu-evolve.yaml).
+ROUND0_CLAIMS = (
+    ("control > baseline (new training seeds, same pool)", "control"),
+    ("control fine-tuned > baseline (more steps, same pool)", "control-finetune"),
+    ("SEIL fine-tuned > baseline", "seil-finetune"),
+)
 MODEL = "base"
 NOT_CHECKED = "not checked"
 # The MDE's reference discordance: two independent arms of equal rate discord in 2p(1-p) <= 1/2 of
@@ -111,6 +119,10 @@ def orderings(sweep: Sweep) -> list[dict]:
             runs = _finished(rows[t1])
             label = "SEIL > baseline" + (f" (row `{t1}`)" if len(rows) > 1 else "")
             claims.append((label, runs, LAST, runs, 0))
+        for label, row in ROUND0_CLAIMS:
+            runs = _finished(rows.get(row, []))
+            if row != t1 and any(len(r.summary.get("rounds", [])) > 1 for r in runs.values()):
+                claims.append((label, runs, LAST, runs, 0))
         claims += [
             (claim, _finished(rows[better]), LAST, _finished(rows[worse]), LAST)
             for claim, better, worse in ORDERINGS
