@@ -49,13 +49,12 @@ def main() -> None:
     args = ap.parse_args()
 
     import torch
+    from diagnose_common import evaluate_like_run, train_like_run
 
     from seil_core.config import RunConfig
-    from seil_core.evaluate import evaluate
     from seil_core.policy import read_checkpoint
     from seil_core.stats import pair_outcomes, paired_difference, verdict, wilson
     from seil_core.store import open_finished
-    from seil_core.train import train
 
     seeds = [int(s) for s in args.seeds.split(",") if s]
     offsets = [int(s) for s in args.train_seeds.split(",") if s]
@@ -72,16 +71,12 @@ def main() -> None:
             tseed = seed + offset
             out = OUT / f"seed{seed}" / f"t{tseed}"
             out.mkdir(parents=True, exist_ok=True)
-            ckpt = train(
-                str(demos),
-                str(ART / "diagnose" / "round0_seed" / f"seed{seed}" / f"t{tseed}"),
-                preset=cfg.policy.preset,
-                steps=cfg.policy.steps_for(len(open_finished(str(demos)))),
+            ckpt = train_like_run(
+                cfg,
+                demos,
+                ART / "diagnose" / "round0_seed" / f"seed{seed}" / f"t{tseed}",
                 seed=tseed,
-                resume=True,
-                progress=False,
-                overrides={"obs_mode": cfg.obs, **cfg.policy.overrides()},
-                threads=1,
+                steps=cfg.policy.steps_for(len(open_finished(str(demos)))),
             )
             if offset == 0:
                 mine, theirs = read_checkpoint(ckpt)["model"], read_checkpoint(committed_ckpt)["model"]
@@ -93,24 +88,9 @@ def main() -> None:
                 continue
             path = out / "eval-base.json"
             if not path.exists():
-                r = evaluate(
-                    str(ckpt),
-                    cfg.suite,
-                    ema=False,
-                    tasks=cfg.tasks,
-                    episodes=cfg.eval.episodes,
-                    eaug=None,
-                    workers=args.workers,
-                    seed=cfg.seed,
-                    horizon=cfg.horizon,
-                    progress=None,
-                    sim=cfg.sim,
-                )
-                print(
-                    f"seed {seed} training seed {tseed}: {r['mean_success_rate']:.1%} in {r['wall_seconds']:.0f} s",
-                    flush=True,
-                )
-                r["policy"] = str(Path(r["policy"]).resolve().relative_to(ROOT))  # records hold no absolute paths
+                r = evaluate_like_run(cfg, ckpt, workers=args.workers)
+                took = f"{r['mean_success_rate']:.1%} in {r['wall_seconds']:.0f} s"
+                print(f"seed {seed} training seed {tseed}: {took}", flush=True)
                 path.write_text(json.dumps({"official": r}, indent=1))
             draws.setdefault(seed, {})[tseed] = json.loads(path.read_text())["official"]["episodes"]
 

@@ -70,14 +70,13 @@ def main() -> None:
     args = ap.parse_args()
 
     import torch
+    from diagnose_common import evaluate_like_run, train_like_run
 
     from envs.eaug import EAug
     from seil_core.config import RunConfig
-    from seil_core.evaluate import evaluate
     from seil_core.policy import read_checkpoint
     from seil_core.stats import pair_outcomes, paired_difference, verdict, wilson
     from seil_core.store import open_finished
-    from seil_core.train import train
 
     cfg = RunConfig.from_yaml(RUNS / RUN / "config.yaml")
     arms = [a for a in args.arms.split(",") if a]
@@ -98,18 +97,7 @@ def main() -> None:
         init = None
         if spec["init_from"] is not None:
             init = str(ART / "runs" / RUN / f"round-{spec['init_from']:03d}" / "policy" / "checkpoint-2000.pt")
-        ckpt = train(
-            str(pool),
-            str(ckdir),
-            preset=cfg.policy.preset,
-            steps=spec["steps"],
-            seed=spec["seed"],
-            resume=True,
-            progress=False,
-            overrides={"obs_mode": cfg.obs, **cfg.policy.overrides()},
-            threads=1,
-            init_from=init,
-        )
+        ckpt = train_like_run(cfg, pool, ckdir, seed=spec["seed"], steps=spec["steps"], init_from=init)
         if a == "reproduce":
             mine = read_checkpoint(ckpt)["model"]
             theirs = read_checkpoint(ART / "runs" / RUN / "round-002" / "policy" / "checkpoint-2000.pt")["model"]
@@ -122,21 +110,8 @@ def main() -> None:
             path = out / ("eval-base.json" if view == "official" else "eval-base-perturbed.json")
             if path.exists():
                 continue
-            r = evaluate(
-                str(ckpt),
-                cfg.suite,
-                ema=False,
-                tasks=cfg.tasks,
-                episodes=cfg.eval.episodes,
-                eaug=eaug,
-                workers=args.workers,
-                seed=cfg.seed,
-                horizon=cfg.horizon,
-                progress=None,
-                sim=cfg.sim,
-            )
+            r = evaluate_like_run(cfg, ckpt, eaug=eaug, workers=args.workers)
             print(f"{a} {view}: {r['mean_success_rate']:.1%} in {r['wall_seconds']:.0f} s", flush=True)
-            r["policy"] = str(Path(r["policy"]).resolve().relative_to(ROOT))  # records hold no absolute paths
             path.write_text(json.dumps(r, indent=1))
 
     rows = [
