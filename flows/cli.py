@@ -98,7 +98,9 @@ def temporary_api() -> Iterator[str | None]:
     minutes before the command could exit. Here the server is its own process group (the group's
     signal reaches the command only, which unwinds as usual), it dies with the command (a SIGKILL
     included), and on the way out the workers are drained while it still answers, then it is
-    stopped. A configured PREFECT_API_URL (a server you run, the UI's) is used as it is: None."""
+    stopped. A configured PREFECT_API_URL (a server you run, the UI's) is used as it is: None.
+    The stage codes are hashed first (warm_stage_codes: before any Prefect thread starts)."""
+    warm_stage_codes()
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
     if PREFECT_API_URL.value():
@@ -805,7 +807,6 @@ def evolve_cmd(
     exit_on_sigterm()
     from flows.evolve import evolve
 
-    warm_stage_codes()
     with reported(), temporary_api():
         summary = evolve(cfg, name=name or config.stem, root=root, dask_address=dask_address, dask_local=dask_local)
     typer.echo("")
@@ -834,13 +835,22 @@ def sweep_cmd(
     shots: list[int] | None = typer.Option(
         None, "--shots", help="Run only this number of demos per task (repeatable); default: all of the sweep's."
     ),
+    rows: list[str] | None = typer.Option(
+        None, "--row", help="Run only this ablation row (repeatable, a name under the sweep's rows:); default: all."
+    ),
+    done_in: Path | None = typer.Option(
+        None,
+        help="Also count as finished a run whose records are in DIR/runs/<run>/ (for example results/, the "
+        "committed copies), finished with the same config by the current stage code: a fresh clone then "
+        "reruns only what is not committed.",
+    ),
     dry_run: bool = typer.Option(False, help="List the runs and whether each is finished, run nothing."),
 ) -> None:
     """Run a sweep: the product of suites x shots x ablation rows x seeds, each an evolve run with its
     own folder (seed-major order). Re-running skips finished runs and resumes the rest; stages that
     runs share (the same config, inputs and code) are computed once and copied."""
     from flows.evolve import run_root
-    from flows.sweep import finished, load_sweep, not_selected
+    from flows.sweep import collected_in, finished, load_sweep, not_selected
 
     with reported():
         run_root(root)
@@ -849,6 +859,7 @@ def sweep_cmd(
         ("--seed", seeds, sorted({r.seed for r in runs})),
         ("--suite", suites, list(dict.fromkeys(r.suite for r in runs))),
         ("--shots", shots, sorted({r.shots for r in runs})),
+        ("--row", rows, list(dict.fromkeys(r.row for r in runs))),
     ):
         bad = [a for a in asked or [] if a not in valid]
         if bad:
@@ -861,8 +872,8 @@ def sweep_cmd(
 
         artifacts = ArtifactRoot(root)
         for r in runs:
-            done = finished(Path(artifacts.run_dir(r.run)), r.config)
-            skipped = not_selected(r, seeds, suites, shots)
+            done = finished(Path(artifacts.run_dir(r.run)), r.config) or collected_in(done_in, r)
+            skipped = not_selected(r, seeds, suites, shots, rows)
             state = (
                 "finished"
                 if done
@@ -885,9 +896,16 @@ def sweep_cmd(
     exit_on_sigterm()
     from flows.sweep import sweep
 
-    warm_stage_codes()
     with reported(), temporary_api():
-        record = sweep(str(config), root=root, seeds=seeds, suites=suites, shots=shots)
+        record = sweep(
+            str(config),
+            root=root,
+            seeds=seeds,
+            suites=suites,
+            shots=shots,
+            done_in=str(done_in) if done_in is not None else None,
+            rows=rows,
+        )
     typer.echo("")
     for entry in record["runs"]:
         typer.echo(f"{entry['status']:<10.10}  {entry['run']}")
@@ -942,10 +960,11 @@ def report_cmd(
     and SR-per-round plots.
 
     Every success rate comes with its 95% Wilson interval and episode count (pooled over seeds, each
-    seed's rate beside it). Each ordering is checked on per-episode outcomes paired by (initial state,
-    E_aug offsets), per seed: the mean difference with its 95% interval (a bootstrap over seeds, then
-    episodes), each seed's pair and the minimum detectable difference. Verdict: agrees only when the
-    interval lies above 0, disagrees when below 0, inconclusive otherwise.
+    seed's rate beside it). Each ordering is checked on per-episode outcomes paired by (initial
+    state, E_aug offsets), per seed: the mean difference with its 95% interval (a bootstrap over
+    seeds, then episodes, widened to Student's t over the seeds' differences where that is wider),
+    each seed's pair and the minimum detectable difference. Verdict: agrees only when the interval
+    lies above 0, disagrees when below 0, inconclusive otherwise.
 
     Reads only the JSON files, so it works on runs copied from elsewhere; a sweep's unfinished or
     failed runs are listed as missing. Prints the markdown."""

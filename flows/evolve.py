@@ -27,7 +27,7 @@ from prefect import flow, get_run_logger
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from flows.caching import Artifact
-from flows.stages import interrupt_stages_on_exit, run_stage, say, stage_codes, stages_code
+from flows.stages import StageRun, interrupt_stages_on_exit, run_stage, say, stage_codes, stages_code
 from seil_core.artifacts import ArtifactRoot
 from seil_core.config import RunConfig
 from seil_core.errors import SeilError
@@ -120,9 +120,10 @@ def round_task_runner(dask_address: str | None = None):
 
 
 def _stage_record(artifact: Artifact, cached: bool) -> dict[str, Any]:
-    """A stage's line in the run summary: cached (Prefect), reused (copied from another run) or
-    computed, with its body's start and duration. Its paths (output, source of a copy, the info's
-    checkpoint) are RecordPaths: summary.json holds them relative to the run folder."""
+    """A stage's line in the run summary: cached (its output was found valid: not computed by this
+    run), reused (copied from another run) or computed, with its body's start and duration and its
+    output's fingerprint. Its paths (output, source of a copy, the info's checkpoint) are
+    RecordPaths: summary.json holds them relative to the run folder."""
     recorded = artifact.recorded()
     return {
         "cached": cached,
@@ -131,6 +132,7 @@ def _stage_record(artifact: Artifact, cached: bool) -> dict[str, Any]:
         "started": artifact.started,
         "info": recorded["info"],
         "path": recorded["path"],
+        "fingerprint": artifact.fingerprint,  # the output's content: two runs' copies compare by it
     }
 
 
@@ -151,9 +153,10 @@ def run_root(root: str) -> ArtifactRoot:
     return ArtifactRoot(str(Path(root.removeprefix("file://")).resolve()))
 
 
-def _result(future) -> tuple[Artifact, bool]:
-    artifact = future.result()
-    return artifact, future.state.name == "Cached"
+def _result(run: StageRun) -> tuple[Artifact, bool]:
+    """The stage's artifact and whether this run did not compute it (`StageRun.found`): the
+    summary's `cached`, also when Prefect's record of it was lost to a kill."""
+    return run.result(), run.found
 
 
 @flow(name="seil-round", task_runner=ThreadPoolTaskRunner(max_workers=2), log_prints=True)
@@ -471,8 +474,32 @@ def _evolve(
         "wall_seconds": time.time() - t0,
         "code": stages_code(),
         "stage_codes": stage_codes(),
+        "host": host(),
     }  # the stages' code: a sweep re-runs a run finished by other code (flows.sweep.finished)
     from flows.report import publish
 
     publish(summary, run_dir)
     return summary
+
+
+def host() -> dict[str, Any]:
+    """The machine that wrote a run's summary: its CPU and torch's kernel choice. Training repeats bit
+    for bit on one machine, but the same round-0 training re-made in a later session on a fresh machine
+    gave other weights (libero_object 1 shot seed 2: 27 -> 26 of 100; results/README.md), so a stage
+    copied from an earlier run can be another machine's draw; this says which machine finished the run."""
+    import platform
+
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cpus": os.cpu_count(),
+        "torch": torch.__version__,
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+    }

@@ -478,6 +478,25 @@ def _clear_stale(out: Path, key: str) -> None:
     pending.write_text(key)
 
 
+@dataclass
+class StageRun:
+    """A submitted stage: its Prefect future and whether its output was already there, valid for
+    its key, when it was submitted (`found`). A found stage is not recomputed: Prefect answers
+    `Cached`, or, when the run that wrote the output was killed before Prefect recorded its result,
+    the task runs and its body returns the output as it is. So `found`, not Prefect's state name,
+    says whether this run computed it."""
+
+    future: PrefectFuture
+    found: bool
+
+    def result(self) -> Artifact:
+        return self.future.result()
+
+    @property
+    def state(self):
+        return self.future.state
+
+
 def run_stage(
     stage_name: str,
     cfg: RunConfig,
@@ -488,18 +507,20 @@ def run_stage(
     inputs: dict[str, Artifact | None] | None = None,
     result_storage: Path | None = None,
     index: str | Path | None = None,
-) -> PrefectFuture:
-    """Submit one stage; returns its future (state name `Cached` when it was not recomputed).
-    `index`: the artifact root's stage index, to reuse other runs' outputs of the same key."""
+) -> StageRun:
+    """Submit one stage (`StageRun`: its future, and `found` when its output was already valid and
+    so is not recomputed). `index`: the artifact root's stage index, to reuse other runs' outputs
+    of the same key."""
     stage = STAGES[stage_name]
     params = params or {}
     inputs = inputs or {}
     config = stage.config_key(cfg) | {"params": params}
     key = stage_key(stage_name, stage.code, config, inputs)
-    fresh = valid_output(out, key) is None
-    options: dict[str, Any] = {"name": stage_name, "task_run_name": label, "refresh_cache": fresh}
+    found = valid_output(out, key) is not None
+    options: dict[str, Any] = {"name": stage_name, "task_run_name": label, "refresh_cache": not found}
     if result_storage is not None:
         options["result_storage"] = result_storage
-    return stage_task.with_options(**options).submit(
+    future = stage_task.with_options(**options).submit(
         stage_name, key, cfg, str(out), params, inputs, None if index is None else str(index), label
     )
+    return StageRun(future, found)

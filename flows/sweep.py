@@ -136,16 +136,21 @@ def sweep_name(path: str | Path) -> str:
 
 
 def not_selected(
-    r: SweepRun, seeds: list[int] | None, suites: list[str] | None, shots: list[int] | None = None
+    r: SweepRun,
+    seeds: list[int] | None,
+    suites: list[str] | None,
+    shots: list[int] | None = None,
+    rows: list[str] | None = None,
 ) -> list[str]:
-    """Which of the run's coordinates ("seed", "suite", "shots") the `--seed` / `--suite` / `--shots`
-    choice leaves out (None: all of the sweep's); empty when the run is selected."""
+    """Which of the run's coordinates ("seed", "suite", "shots", "row") the `--seed` / `--suite` /
+    `--shots` / `--row` choice leaves out (None: all of the sweep's); empty when the run is selected."""
     return [
         what
         for what, keep in (
             ("seed", seeds is None or r.seed in seeds),
             ("suite", suites is None or r.suite in suites),
             ("shots", shots is None or r.shots in shots),
+            ("row", rows is None or r.row in rows),
         )
         if not keep
     ]
@@ -198,10 +203,14 @@ def sweep(
     seeds: list[int] | None = None,
     suites: list[str] | None = None,
     shots: list[int] | None = None,
+    done_in: str | None = None,
+    rows: list[str] | None = None,
 ) -> dict[str, Any]:
     """Every run of the sweep at `config_path`, one after another (each stage already uses the
-    machine's workers). `seeds`, `suites`, `shots`: only these of the sweep's (the rest are listed as
-    not run)."""
+    machine's workers). `seeds`, `suites`, `shots`, `rows`: only these of the sweep's (the rest are
+    listed as not run). `done_in`: a folder of collected records (results/, see `collect`); a run finished there
+    with the same config by the current stage code is not rerun, though its folder under `root` is
+    gone (a fresh clone)."""
     from flows.evolve import evolve, run_root
 
     logger = get_run_logger()
@@ -238,7 +247,12 @@ def sweep(
             say(f"[{i}/{len(runs)}] {r.run}: finished before, not rerun")
             write_json(folder / "sweep.json", record)
             continue
-        skipped = not_selected(r, seeds, suites, shots)
+        if collected_in(done_in, r):
+            entry["status"] = "finished"
+            say(f"[{i}/{len(runs)}] {r.run}: finished in {done_in}, not rerun")
+            write_json(folder / "sweep.json", record)
+            continue
+        skipped = not_selected(r, seeds, suites, shots, rows)
         if skipped:
             entry["status"] = f"not run ({' and '.join(skipped)} not selected)" + (
                 " (finished by other code)" if done is None else ""
@@ -278,16 +292,24 @@ def sweep(
     return record
 
 
+def collected_in(done_in: str | Path | None, r: SweepRun) -> bool:
+    """True when `done_in` (a folder of collected records, results/: see `collect`) holds run `r`
+    finished with its config by the current stage code (`seil sweep --done-in`)."""
+    return done_in is not None and bool(finished(Path(done_in) / "runs" / r.run, r.config))
+
+
 def committed(
     config_path: str | Path,
     results: str | Path = "results",
     seeds: list[int] | None = None,
     suites: list[str] | None = None,
     shots: list[int] | None = None,
+    rows: list[str] | None = None,
 ) -> bool:
-    """True when every run of the sweep that `seeds` / `suites` / `shots` select is in `results`/runs/,
-    finished with its config by the current stage code (so re-making it would reproduce it)."""
-    runs = [r for r in load_sweep(config_path)[1] if not not_selected(r, seeds, suites, shots)]
+    """True when every run of the sweep that `seeds` / `suites` / `shots` / `rows` select is in
+    `results`/runs/, finished with its config by the current stage code (so re-making it would
+    reproduce it)."""
+    runs = [r for r in load_sweep(config_path)[1] if not not_selected(r, seeds, suites, shots, rows)]
     return all(finished(Path(results) / "runs" / r.run, r.config) for r in runs)
 
 

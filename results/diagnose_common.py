@@ -47,3 +47,35 @@ def evaluate_like_run(cfg, ckpt: str | Path, *, eaug=None, workers: int = 2) -> 
     )
     r["policy"] = str(Path(r["policy"]).resolve().relative_to(ROOT))  # records hold no absolute paths
     return r
+
+
+def rate_text(eps: list[dict]) -> str:
+    """A success rate of evaluation episodes: percent [95% Wilson interval] (n=...)."""
+    from seil_core.stats import wilson
+
+    k = sum(bool(e["success"]) for e in eps)
+    lo, hi = wilson(k, len(eps))
+    return f"{100 * k / len(eps):.1f} [{100 * lo:.1f}, {100 * hi:.1f}] (n={len(eps)})"
+
+
+def diff_text(a: list[dict], b: list[dict]) -> str:
+    """`a` minus `b`, paired by episode: points [95% bootstrap interval] (McNemar p), verdict."""
+    from seil_core.stats import pair_outcomes, paired_difference, verdict
+
+    d = paired_difference({0: pair_outcomes(a, b)})
+    interval = f"{100 * d.mean:+.1f} [{100 * d.lo:+.1f}, {100 * d.hi:+.1f}]"
+    return f"{interval} (McNemar p {d.mcnemar_p:.2g}), {verdict(d.lo, d.hi)}"
+
+
+def write_table(folder: Path, lines: list[str], check: bool = False) -> None:
+    """A diagnosis's table: printed, and written to `folder`/table.md (what results/README.md quotes).
+    `check`: write nothing; exit non-zero when the committed table.md is not this one."""
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if check:
+        committed = folder / "table.md"
+        if not committed.exists() or committed.read_text() != text:
+            raise SystemExit(f"{committed}: not the table the committed records make (above)")
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "table.md").write_text(text)

@@ -49,11 +49,10 @@ def main() -> None:
     args = ap.parse_args()
 
     import torch
-    from diagnose_common import evaluate_like_run, train_like_run
+    from diagnose_common import diff_text, evaluate_like_run, rate_text, train_like_run
 
     from seil_core.config import RunConfig
     from seil_core.policy import read_checkpoint
-    from seil_core.stats import pair_outcomes, paired_difference, verdict, wilson
     from seil_core.store import open_finished
 
     seeds = [int(s) for s in args.seeds.split(",") if s]
@@ -94,15 +93,7 @@ def main() -> None:
                 path.write_text(json.dumps({"official": r}, indent=1))
             draws.setdefault(seed, {})[tseed] = json.loads(path.read_text())["official"]["episodes"]
 
-    def rate(eps: list[dict]) -> str:
-        k = sum(bool(e["success"]) for e in eps)
-        lo, hi = wilson(k, len(eps))
-        return f"{100 * k / len(eps):.1f} [{100 * lo:.1f}, {100 * hi:.1f}] (n={len(eps)})"
-
-    def diff(a: list[dict], b: list[dict]) -> str:
-        d = paired_difference({0: pair_outcomes(a, b)})
-        interval = f"{100 * d.mean:+.1f} [{100 * d.lo:+.1f}, {100 * d.hi:+.1f}]"
-        return f"{interval} (McNemar p {d.mcnemar_p:.2g}), {verdict(d.lo, d.hi)}"
+    rate, diff = rate_text, diff_text
 
     lines += [
         "Base model, official view, the run's 100 episodes; the 10 demos retrained from scratch, 2000 steps;",

@@ -4,14 +4,15 @@ from the committed per-episode evaluation records (results/runs/*/round-*/eval-<
     .venv/bin/python results/intervals.py [--runs 'cpu-table1-*-seil-seed*'] [--dir results/runs]
         [--model base] [--view official]
 
-A thin command line over seil_core/stats.py (the statistics `seil report` prints). Runs whose
-names differ only in the seed are pooled. Each arm's rate comes with a 95% Wilson interval over its
+A thin command line over seil_core/stats.py (the statistics `seil report` prints). Runs whose names
+differ only in the seed are pooled. Each arm's rate comes with a 95% Wilson interval over its
 episodes (lost episodes left out). Round 0 (the baseline) against the last round (SEIL) is paired
-per seed by episode (the same initial state and E_aug offsets in both rounds); the difference is
-the mean over seeds of each seed's difference, with its 95% interval by a hierarchical bootstrap
-(seeds, then episodes within them). Verdict on "the last round is higher": agrees when the interval
-lies above 0, disagrees when below 0, inconclusive otherwise. MDE: the smallest difference a
-two-sided 5% test detects with 80% power from that many pairs at the worst-case discordance 0.5.
+per seed by episode (the same initial state and E_aug offsets in both rounds); the difference is the
+mean over seeds of each seed's difference, with its 95% interval by a hierarchical bootstrap (seeds,
+then episodes within them), widened to Student's t over the seeds where that is wider. Verdict on
+"the last round is higher": agrees when the interval lies above 0, disagrees when below 0,
+inconclusive otherwise. MDE: the smallest difference a two-sided 5% test detects with 80% power from
+that many pairs at the worst-case discordance 0.5.
 A seed whose rounds are not the same episodes is left out, with a line on stderr.
 """
 

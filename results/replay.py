@@ -8,7 +8,8 @@ with the same seeds. Per suite and shot count, the evaluation episodes (official
 into those that start from a demo's own scene (a state that `baseline-official`'s manifest,
 init_states.json, lists as a demo start) and the rest, and the two rows are compared on each part,
 paired by episode: the mean over seeds of each seed's difference (old protocol minus held-out), its
-95% interval by the hierarchical bootstrap of seil_core/stats.py (seeds, then episodes), and the
+95% interval by the hierarchical bootstrap of seil_core/stats.py (seeds, then episodes; widened to
+Student's t over the seeds where that is wider), and the
 verdict on "the old protocol scores higher". Rates: the pooled episodes with their 95% Wilson
 interval. A thin command line over seil_core/stats.py; a run without its manifest is left out, with
 a line on stderr.

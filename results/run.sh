@@ -14,21 +14,32 @@ collect() {  # collect SWEEP: its records from artifacts/ into results/ (flows.s
   .venv/bin/python -c 'import sys; from flows.sweep import collect; collect(sys.argv[1])' "$1"
 }
 
-committed() {  # committed SWEEP SEED [SUITE [SHOTS]]: every run the step selects is in results/, finished
+committed() {  # committed SWEEP SEED [SUITE [SHOTS [ROW...]]]: every run the step selects is in results/, finished
   .venv/bin/python -c 'import sys; from flows.sweep import committed
 name, seed = sys.argv[1], int(sys.argv[2])
 suites = sys.argv[3:4] or None
 shots = [int(n) for n in sys.argv[4:5]] or None
-sys.exit(0 if committed(f"configs/sweeps/{name}.yaml", seeds=[seed], suites=suites, shots=shots) else 1)' "$@"
+rows = sys.argv[5:] or None
+sys.exit(0 if committed(f"configs/sweeps/{name}.yaml", seeds=[seed], suites=suites, shots=shots, rows=rows) else 1)' "$@"
 }
 
-step() {  # step SWEEP SEED [SUITE [SHOTS]]
+step() {  # step SWEEP SEED [SUITE [SHOTS [ROW...]]] (no ROW: all of the sweep's rows)
   if committed "$@"; then echo "[run.sh] $*: committed in results/, skipped"; return; fi
+  local rows=() row
+  for row in "${@:5}"; do rows+=(--row "$row"); done
   # a failed run is listed in the sweep's record, not fatal
-  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --seed "$2" ${3:+--suite "$3"} ${4:+--shots "$4"} || true
+  .venv/bin/seil sweep --config "configs/sweeps/$1.yaml" --done-in results --seed "$2" ${3:+--suite "$3"} ${4:+--shots "$4"} "${rows[@]}" || true
   collect "$1"
   .venv/bin/seil report "results/sweeps/$1" > /dev/null
 }
+
+# `bash results/run.sh step SWEEP SEED [SUITE [SHOTS [ROW...]]]` runs that one step of the list below
+# (resumable as the whole list is); `bash results/run.sh` runs the list in order.
+if [[ "${1:-}" == step ]]; then
+  shift
+  step "$@"
+  exit
+fi
 
 # Issue 18's protocol: demos and rollouts from fresh placements (the arm with LIBERO's initialisation
 # noise, as in the official states: envs/placements.py ARM_NOISE), evaluation on official states 0-9
@@ -47,6 +58,10 @@ for seed in 0 1 2; do
   step cpu-baseline "$seed" libero_object 1
   step cpu-evolve "$seed" libero_object 1
 done
+# Seeds 3 and 4 of libero_object's `seil` and `control` rows (from scratch; round 0 is computed in the
+# `seil` run and copied into the `control` one): three seeds leave t(0.975, 2) = 4.30 on the seeds'
+# spread, five t(0.975, 4) = 2.78 (results/README.md, "The protocol"); ~40 min a seed.
+for seed in 3 4; do step cpu-evolve "$seed" libero_object 1 seil control; done
 
 # libero_spatial's baseline cells (1 and 2 shots, ~18 min a step), then issue 19's comparison on
 # libero_spatial at 2 shots: at 1 shot its round-0 policies harvested about 0.5 successes per task

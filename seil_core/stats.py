@@ -10,7 +10,8 @@ results/intervals.py use it on the per-episode records of the evaluation JSONs.
   episode's (seed, task_index, init_state_index, episode, E_aug offsets); a comparison is only
   made on identical (initial state, offsets), and lost episodes are left out.
 - `paired_difference(pairs_by_seed)`: the mean over seeds of each seed's mean difference a - b and
-  its 95% interval by a hierarchical bootstrap (seeds, then the paired episodes within each seed);
+  its 95% interval by a hierarchical bootstrap (seeds, then the paired episodes within each seed),
+  widened to Student's t over the seed means where that is wider (few seeds);
   `mcnemar_exact` the exact two-sided McNemar p of one seed's pairs.
 - `verdict(lo, hi)`: agrees / disagrees / inconclusive from an interval.
 - `minimum_detectable_difference(n_pairs, n_seeds)`: the smallest difference a two-sided test of
@@ -200,6 +201,55 @@ def _percentile(replicates: np.ndarray, level: float) -> tuple[float, float]:
     return float(np.round(lo, _ROUND)), float(np.round(hi, _ROUND))
 
 
+def t_quantile(q: float, df: int) -> float:
+    """The q quantile (0.5 < q < 1) of Student's t with `df` >= 1 degrees of freedom (the standard
+    library and numpy only): the CDF is 1/2 + the integral of the density from 0, by Simpson's rule
+    on 4000 intervals, inverted by bisection. Accurate to ~1e-6 (t(0.975, 2) = 4.3027)."""
+    if not 0.5 < q < 1 or df < 1:
+        raise ValueError(f"t_quantile: q = {q}, df = {df}; need 0.5 < q < 1 and df >= 1")
+    c = math.exp(math.lgamma((df + 1) / 2) - math.lgamma(df / 2)) / math.sqrt(df * math.pi)
+
+    def cdf(x: float) -> float:
+        u = np.linspace(0.0, x, 4001)
+        f = c * (1 + u * u / df) ** (-(df + 1) / 2)
+        w = np.ones(4001)
+        w[1:-1:2], w[2:-1:2] = 4, 2
+        return 0.5 + float(f @ w) * x / (3 * 4000)
+
+    lo, hi = 0.0, 1.0
+    while cdf(hi) < q:
+        lo, hi = hi, 2 * hi
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if cdf(mid) < q else (lo, mid)
+    return (lo + hi) / 2
+
+
+def _seed_t(unit_means: Sequence[float], level: float) -> tuple[float, float] | None:
+    """Student's t interval of the mean of the top-level units' means (seeds; a single seed's draws):
+    mean -/+ t((1 + level)/2, U - 1) * sd / sqrt(U), None for fewer than 2 units. With few units the
+    percentile bootstrap over them is too narrow (its seed stage can only reshuffle the U values it
+    has: at 3 seeds a nominal 95% interval covered ~80-85% in a simulation with spread between seeds
+    and draws); the t interval over the unit means does not lean on U being large."""
+    m = np.asarray(unit_means, dtype=float)
+    if len(m) < 2:
+        return None
+    half = t_quantile((1 + level) / 2, len(m) - 1) * float(m.std(ddof=1)) / math.sqrt(len(m))
+    mean = float(m.mean())
+    return round(mean - half, _ROUND), round(mean + half, _ROUND)
+
+
+def _envelope(
+    boot: tuple[float, float], t: tuple[float, float] | None, bounds: tuple[float, float] = (-1.0, 1.0)
+) -> tuple[float, float]:
+    """The wider of the bootstrap and t intervals: the lower of the two lower ends, the higher of
+    the two upper ends (the bootstrap alone where there is no t interval), within `bounds` (a
+    difference of two rates lies in [-1, 1]; t over 2 seeds, t(0.975, 1) = 12.7, can reach past it)."""
+    if t is None:
+        return boot
+    return max(bounds[0], min(boot[0], t[0])), min(bounds[1], max(boot[1], t[1]))
+
+
 def mcnemar_exact(a: Sequence[bool] | np.ndarray, b: Sequence[bool] | np.ndarray) -> float:
     """Exact two-sided McNemar p of paired outcomes (one seed): with n01 = #(a and not b), n10 =
     #(b and not a) and m = n01 + n10 the discordant pairs, under "no difference" n01 ~ Binomial(m,
@@ -236,7 +286,8 @@ class SeedPairs:
 @dataclass(frozen=True)
 class PairedDifference:
     """a - b over paired episodes: `mean` the mean over seeds of each seed's mean difference (equal
-    weight per seed), [lo, hi] its percentile interval by the hierarchical bootstrap, `n_pairs` and
+    weight per seed), [lo, hi] its interval (`paired_difference`: the wider of the hierarchical
+    bootstrap's percentile interval `boot` and Student's t over the seeds' means `t`), `n_pairs` and
     `n_seeds` what it rests on, `per_seed` each seed's `SeedPairs` (seed order), `discordance` the
     share of all pairs where a and b differ, `mcnemar_p` the exact McNemar p (one seed only, else
     None)."""
@@ -250,6 +301,8 @@ class PairedDifference:
     discordance: float
     mcnemar_p: float | None
     level: float = 0.95
+    boot: tuple[float, float] | None = None  # the bootstrap's own percentile interval
+    t: tuple[float, float] | None = None  # Student's t over the seeds' means (None for one seed)
 
     def verdict(self, claimed: str = "higher") -> str:
         return verdict(self.lo, self.hi, claimed)
@@ -271,6 +324,9 @@ def paired_difference(
     each drawn seed draw its n_s pairs with replacement, and average the drawn seeds' mean
     differences with equal weight. The seed stage carries the spread between seeds (training seeds,
     and where seeds choose them, the demos), the episode stage the binomial noise within one. With
+    two or more seeds the interval is widened to Student's t interval over the S seed means D_s
+    where that is wider (`_seed_t`, `_envelope`): a percentile bootstrap over 2-5 seeds covers the
+    true difference less often than its nominal level (~80-85% at 3 seeds in a simulation). With
     one seed it is the paired bootstrap over episodes; `mcnemar_p` then holds the exact McNemar p as
     well. Deterministic given `rng_seed`. Note: the percentile bootstrap is optimistic with very few
     discordant pairs (a seed whose 4 discordant pairs of 20 all go one way gives an interval above 0
@@ -287,18 +343,104 @@ def paired_difference(
         per_seed[seed] = SeedPairs(n, float(a.mean()), float(b.mean()), (a_only - b_only) / n, a_only, b_only)
         counts.append((b_only, n - a_only - b_only, a_only))
     replicates = _hierarchical_means(np.array(counts), np.array([-1.0, 0.0, 1.0]), n_boot, rng_seed)
-    lo, hi = _percentile(replicates, level)
+    boot = _percentile(replicates, level)
+    t = _seed_t([s.diff for s in per_seed.values()], level)
+    lo, hi = _envelope(boot, t)
     n_pairs = sum(s.n for s in per_seed.values())
     only = next(iter(per_seed.values()))
     return PairedDifference(
         mean=round(float(np.mean([s.diff for s in per_seed.values()])), _ROUND),
         lo=lo,
         hi=hi,
+        boot=boot,
+        t=t,
         n_pairs=n_pairs,
         n_seeds=len(per_seed),
         per_seed=per_seed,
         discordance=sum(s.a_only + s.b_only for s in per_seed.values()) / n_pairs,
         mcnemar_p=mcnemar_exact_counts(only.a_only, only.b_only) if len(per_seed) == 1 else None,
+        level=level,
+    )
+
+
+def paired_difference_nested(
+    pairs_by_seed_draw: Mapping[
+        Hashable, Mapping[Hashable, tuple[Sequence[bool] | np.ndarray, Sequence[bool] | np.ndarray]]
+    ],
+    n_boot: int = 10000,
+    rng_seed: int = 0,
+    level: float = 0.95,
+) -> PairedDifference:
+    """`paired_difference` with draws nested in seeds: {seed: {draw: (a outcomes, b outcomes)}}, where
+    a seed fixes what its draws share (the demo set, the run's harvest) and a draw is one training
+    seed of both arms on it (results/diagnose_pool.py):
+
+        D_sj = mean_i d_sij,   D_s = mean_j D_sj,   mean = (1/S) * sum_s D_s
+
+    Interval: a three-stage bootstrap: draw S seeds with replacement, then within each drawn seed
+    its J_s draws with replacement, then within each drawn draw its pairs with replacement; equal
+    weight per seed, and per draw within a seed. Pooling the (seed, draw) cells as if they were S * J
+    independent seeds would count a seed's demo set J times and narrow the interval. `per_seed` holds
+    each (seed, draw) cell's `SeedPairs`; `n_seeds` is S; `mcnemar_p` only for one seed with one draw.
+    With few seeds (3) the seed stage is coarse: the bootstrap cannot reach beyond the seeds' own
+    spread, so, as in `paired_difference`, the interval is widened to Student's t over the seeds'
+    means D_s where that is wider (over one seed's draws D_sj where there is one seed). With one seed
+    the interval is conditional on that seed's demos and harvest: it says nothing of another demo set."""
+    if not pairs_by_seed_draw or any(not draws for draws in pairs_by_seed_draw.values()):
+        raise ValueError("paired_difference_nested: need at least one seed, and at least one draw in every seed")
+    cells, counts = {}, []
+    for seed, draws in pairs_by_seed_draw.items():
+        row = []
+        for draw, (a, b) in draws.items():
+            a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+            if a.shape != b.shape or a.ndim != 1 or not len(a):
+                raise ValueError(
+                    f"paired_difference_nested: seed {seed} draw {draw}: {a.shape} against {b.shape} "
+                    "outcomes; need n >= 1 pairs"
+                )
+            a_only, b_only = int((a & ~b).sum()), int((b & ~a).sum())
+            n = len(a)
+            cells[seed, draw] = SeedPairs(n, float(a.mean()), float(b.mean()), (a_only - b_only) / n, a_only, b_only)
+            row.append((b_only, n - a_only - b_only, a_only))
+        counts.append(row)
+    S, J = len(counts), np.array([len(r) for r in counts])
+    padded = np.zeros((S, J.max(), 3), dtype=np.int64)
+    padded[..., 1] = 1  # an unused slot: one tied pair, masked out below
+    for s, row in enumerate(counts):
+        padded[s, : len(row)] = row
+    rng = np.random.default_rng(rng_seed)
+    seeds = rng.integers(0, S, size=(n_boot, S))  # (B, S)
+    Js = J[seeds]  # (B, S)
+    draws = np.floor(rng.random((n_boot, S, J.max())) * Js[..., None]).astype(np.int64)  # (B, S, Jmax)
+    used = np.arange(J.max())[None, None, :] < Js[..., None]
+    c = padded[seeds[..., None], draws]  # (B, S, Jmax, 3)
+    n = c.sum(axis=-1)
+    drawn = rng.multinomial(n, c / n[..., None])
+    d = drawn @ np.array([-1.0, 0.0, 1.0]) / n  # (B, S, Jmax)
+    replicates = np.round(((d * used).sum(axis=-1) / Js).mean(axis=1), _ROUND)
+    boot = _percentile(replicates, level)
+    n_pairs = sum(c.n for c in cells.values())
+    per_seed_means = [
+        np.mean([cells[seed, draw].diff for draw in draws_]) for seed, draws_ in pairs_by_seed_draw.items()
+    ]
+    if S > 1:
+        t = _seed_t(per_seed_means, level)
+    else:  # one seed: its draws are the top level, as in paired_difference with the draws for seeds
+        ((seed0, draws0),) = pairs_by_seed_draw.items()
+        t = _seed_t([cells[seed0, draw].diff for draw in draws0], level)
+    lo, hi = _envelope(boot, t)
+    only = next(iter(cells.values()))
+    return PairedDifference(
+        mean=round(float(np.mean(per_seed_means)), _ROUND),
+        lo=lo,
+        hi=hi,
+        boot=boot,
+        t=t,
+        n_pairs=n_pairs,
+        n_seeds=S,
+        per_seed=cells,
+        discordance=sum(c.a_only + c.b_only for c in cells.values()) / n_pairs,
+        mcnemar_p=mcnemar_exact_counts(only.a_only, only.b_only) if len(cells) == 1 else None,
         level=level,
     )
 
@@ -351,8 +493,9 @@ def minimum_detectable_difference(
 class RateSummary:
     """A success rate: `k` successes in `n` episodes pooled over seeds, `rate` = k / n and [lo, hi]
     its Wilson interval; `per_seed` {seed: (k_s, n_s)}; `seed_mean` the mean over seeds of k_s / n_s
-    and [seed_lo, seed_hi] its hierarchical bootstrap interval (seeds, then episodes within them;
-    None for one seed, where the Wilson interval is the one to use)."""
+    and [seed_lo, seed_hi] its interval (hierarchical bootstrap, seeds then episodes within them,
+    widened to Student's t over the seeds' rates where that is wider; None for one seed, where the
+    Wilson interval is the one to use)."""
 
     k: int
     n: int
@@ -370,7 +513,9 @@ def rate_summary_from_counts(
 ) -> RateSummary:
     """`RateSummary` of {seed: (successes, episodes)}: the pooled k / n with its Wilson interval,
     and over two or more seeds the mean over seeds with the percentile interval of a hierarchical
-    bootstrap (draw seeds with replacement, then each drawn seed's episodes with replacement)."""
+    bootstrap (draw seeds with replacement, then each drawn seed's episodes with replacement),
+    widened to Student's t over the seeds' rates where that is wider, within [0, 1]
+    (`paired_difference` says why)."""
     if not counts_by_seed:
         raise ValueError("rate_summary: no seed")
     per_seed = {s: (int(k), int(n)) for s, (k, n) in counts_by_seed.items()}
@@ -383,7 +528,8 @@ def rate_summary_from_counts(
     seed_lo = seed_hi = None
     if len(per_seed) > 1:
         counts = np.array([(n_s - k_s, k_s) for k_s, n_s in per_seed.values()])
-        seed_lo, seed_hi = _percentile(_hierarchical_means(counts, np.array([0.0, 1.0]), n_boot, rng_seed), 0.95)
+        boot = _percentile(_hierarchical_means(counts, np.array([0.0, 1.0]), n_boot, rng_seed), 0.95)
+        seed_lo, seed_hi = _envelope(boot, _seed_t([k_s / n_s for k_s, n_s in per_seed.values()], 0.95), (0.0, 1.0))
     return RateSummary(
         k=k,
         n=n,

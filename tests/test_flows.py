@@ -69,6 +69,11 @@ def _assert_starts_disjoint(run_dir: Path) -> None:
     assert manifest["check"]["disjoint"] is True and manifest["check"]["overlaps"] == []
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["initial_states"]["disjoint"] is True
+    # which machine finished the run (float results can differ across CPUs)
+    import torch
+
+    assert summary["host"]["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert summary["host"]["cpu"] and summary["host"]["torch"] == torch.__version__
 
 
 def test_kill_resume_and_stale_artifact(tmp_path):
@@ -133,6 +138,18 @@ def test_kill_resume_and_stale_artifact(tmp_path):
     out, _ = _evolve(tmp_path, env).communicate(timeout=900)
     cached = _cached(run_dir)
     assert not cached["r1:train-policy"] and cached["r0:merge-pool"], cached
+
+    # 5. Prefect's records lost (as when a kill lands between a stage's manifest and Prefect's
+    #    result): every output is still valid, so nothing is recomputed, and the summary says cached.
+    before = json.loads((run_dir / "summary.json").read_text())
+    shutil.rmtree(Path(env["PREFECT_HOME"]) / "storage")
+    out, _ = _evolve(tmp_path, env).communicate(timeout=900)
+    cached = _cached(run_dir)
+    assert all(cached.values()), cached
+    after = json.loads((run_dir / "summary.json").read_text())
+    for r_before, r_after in zip(before["rounds"], after["rounds"], strict=True):
+        for name, s in r_after["stages"].items():
+            assert s["started"] == r_before["stages"][name]["started"], (name, s, r_before["stages"][name])
 
 
 def test_control_retrains_the_unchanged_pool_with_the_next_seed(tmp_path):

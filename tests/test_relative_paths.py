@@ -162,6 +162,7 @@ def test_summary_stage_records_are_relative_to_the_run_folder(tmp_path):
         "started": 3.0,
         "info": {"checkpoint": "round-000/policy/checkpoint-2.pt", "steps": 2},
         "path": "round-000/policy",
+        "fingerprint": a.fingerprint,  # a copy is the same content
     }
 
 

@@ -478,7 +478,7 @@ def test_orderings_of_table1_and_ablation_rows(sweep_dir: Path, tmp_path: Path):
     MDE; and the verdict rule on rows whose answer is known."""
     md = report(sweep_dir, tmp_path / "out")
     found = section(md, "## Against the paper's orderings")
-    assert "3 checked: 2 agree, 1 inconclusive, 0 disagree." in found
+    assert "3 checked: 1 agree, 2 inconclusive, 0 disagree." in found
     assert "agrees when the interval lies above 0, disagrees when it lies below 0, inconclusive" in found
     assert "| claim | suite | shots | view | claimed better / worse (%) |" in found
     # 1 shot: seil 0.4 -> 0.8, 0.6 -> 0.9 over 20 paired episodes per seed (rounds overlap in part)
@@ -491,14 +491,15 @@ def test_orderings_of_table1_and_ablation_rows(sweep_dir: Path, tmp_path: Path):
         "40 (2)",
         row[7],
     ]
-    mean, interval = row[7].split(" ", 1)
-    lo, hi = (float(x) for x in interval.strip("[]").split(", "))
-    assert mean == "+35.0" and 0 < lo < 35 < hi
+    # two seeds, +40 and +30: the bootstrap over them stays above 0, but Student's t over the two seed
+    # differences (t(0.975, 1) = 12.706, sd / sqrt(2) = 5 points) is wider and is the interval
+    assert row[7] == "+35.0 [-28.5, +98.5]"
     # MDE at p_d 0.5 from 40 pairs: 2.80 * sqrt(0.5 / 40) = 31.3 points; observed p_d 0.6
     assert row[8] == "31.3 / 34.3 (p_d 0.60)"
-    assert row[9:] == ["agrees", ""]
+    assert row[9:] == ["inconclusive", ""]
     perturbed = [line for line in found.splitlines() if "| 1 | perturbed |" in line]
-    assert len(perturbed) == 1 and "| +40.0 [" in perturbed[0] and "| agrees |" in perturbed[0]
+    # perturbed: both seeds +40, so t has no width and the bootstrap's interval (above 0) stands
+    assert len(perturbed) == 1 and "| +40.0 [+17.5, +62.5] |" in perturbed[0] and "| agrees |" in perturbed[0]
     # 2 shots: seed 0 only (seed 1 failed), 0.5 -> 0.75: 8 pairs for SEIL, 3 against: inconclusive
     two = table_row(found, "SEIL > baseline", "libero_object")
     assert two[2:7] == ["2", "official", "75.0 / 50.0", "0: 75.0 / 50.0 (+25.0)", "20 (1)"]
@@ -520,9 +521,9 @@ def test_orderings_of_table1_and_ablation_rows(sweep_dir: Path, tmp_path: Path):
         "",
         "0.6000",
         "31.32",
-        "agrees",
+        "inconclusive",
     )
-    assert float(o["lo"]) > 0
+    assert (o["lo"], o["hi"]) == ("-28.53", "98.53")  # the t interval of the markdown's row
 
     # The schemes, whose last rounds are nested (a higher rate wins every discordant pair): uniform
     # seed 1 only at 0.4 (Table I's row, the first: round 1 equal to round 0), descending 0.8 / 0.8,
@@ -568,7 +569,9 @@ def test_control_row_is_paired_with_seil_by_seed(tmp_path: Path):
         "0: 80.0 / 60.0 (+20.0); 1: 50.0 / 50.0 (+0.0)",
         "40 (2)",
     ]
-    assert control[7].startswith("+10.0 [+0.0, ") and control[9] == "inconclusive"  # touching 0
+    # the bootstrap touches 0; Student's t over the two seeds (+20, +0: 12.706 * 10 points) reaches past
+    # -100 and +100, and the interval stops there
+    assert control[7] == "+10.0 [-100.0, +100.0]" and control[9] == "inconclusive"
     assert table_row(found, "SEIL > baseline (row `seil`)")[4:7] == [
         "65.0 / 40.0",
         "0: 80.0 / 40.0 (+40.0); 1: 50.0 / 40.0 (+10.0)",
@@ -579,15 +582,16 @@ def test_control_row_is_paired_with_seil_by_seed(tmp_path: Path):
 def test_control_rows_are_checked_against_their_own_round_0(tmp_path: Path):
     """`control` and `control-finetune` (and `seil-finetune`) against the round 0 of the same runs:
     what a new training seed, more steps, or fine-tuned SEIL does to the baseline. Round 0 at 40
-    (last_rounds), the control's last round 0.3 / 0.4 (-10, +0), the fine-tuned control's 0.6 / 0.8
-    (+20, +40); rows without such runs get no claim."""
-    runs = last_rounds({"seil": {0: 0.5}, "control": {0: 0.3, 1: 0.4}, "control-finetune": {0: 0.6, 1: 0.8}})
+    (last_rounds), the control's last round 0.3 / 0.4 (-10, +0), the fine-tuned control's 0.8 / 0.8
+    (+40, +40: two seeds that agree, so Student's t over them adds no width and the bootstrap's
+    interval, above 0, stands); rows without such runs get no claim."""
+    runs = last_rounds({"seil": {0: 0.5}, "control": {0: 0.3, 1: 0.4}, "control-finetune": {0: 0.8, 1: 0.8}})
     folder = write_sweep(tmp_path, "control", ["seil", "control", "control-finetune"], runs)
     found = section(markdown(folder), "## Against the paper's orderings")
     fell = table_row(found, "control > baseline (new training seeds, same pool)")
     assert fell[4:7] == ["35.0 / 40.0", "0: 30.0 / 40.0 (-10.0); 1: 40.0 / 40.0 (+0.0)", "40 (2)"]
     rose = table_row(found, "control fine-tuned > baseline (more steps, same pool)")
-    assert rose[4:7] == ["70.0 / 40.0", "0: 60.0 / 40.0 (+20.0); 1: 80.0 / 40.0 (+40.0)", "40 (2)"]
+    assert rose[4:7] == ["80.0 / 40.0", "0: 80.0 / 40.0 (+40.0); 1: 80.0 / 40.0 (+40.0)", "40 (2)"]
     assert rose[9] == "agrees"
     assert "SEIL fine-tuned > baseline" not in found  # no seil-finetune row
 
@@ -602,7 +606,7 @@ def test_runs_without_episode_records_say_so(sweep_dir: Path, tmp_path: Path):
     assert table_row(official, "libero_object", "SEIL")[3] == "75.0 (1 seed; no per-episode records)"
     assert table_row(official, "libero_object", "SEIL")[2] == cell(34, 40, "80.0 / 90.0")
     found = section(md, "## Against the paper's orderings")
-    assert "3 checked: 2 agree, 0 inconclusive, 0 disagree, 1 not checked." in found
+    assert "3 checked: 1 agree, 1 inconclusive, 0 disagree, 1 not checked." in found
     row = table_row(found, "SEIL > baseline", "libero_object")
     assert row[4:10] == ["-", "-", "-", "-", "-", "not checked"]
     assert row[10] == (

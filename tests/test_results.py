@@ -49,9 +49,10 @@ def _reported() -> set[str]:
     import sys
 
     lines = {line for folder in SWEEPS for line in (folder / "report.md").read_text().splitlines()}
-    # the diagnosis scripts' committed tables (results/diagnose_*.py write results/diagnose/<name>/table.md)
+    # the diagnosis scripts' committed tables (results/diagnose_*.py write results/diagnose/<name>/table.md,
+    # diagnose_pool.py one per cell: results/diagnose/pool/<cell>/table.md)
     lines |= {
-        line for table in (REPO / "results" / "diagnose").glob("*/table.md") for line in table.read_text().splitlines()
+        line for table in (REPO / "results" / "diagnose").rglob("table.md") for line in table.read_text().splitlines()
     }
     for runs, folder in INTERVAL_RUNS:
         cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs, "--dir", str(REPO / folder)]
@@ -84,3 +85,57 @@ def test_results_readme_tables_come_from_committed_reports():
     assert len(rows) >= 4, "no result tables in results/README.md"
     stray = [line for line in rows if line not in _reported()]
     assert not stray, f"results/README.md table lines found in no committed report.md: {stray}"
+
+
+def _pool_cells() -> list[Path]:
+    return sorted(
+        p for p in (REPO / "results" / "diagnose" / "pool").glob("*-*shot-round*") if (p / "table.md").exists()
+    )
+
+
+@pytest.mark.parametrize("cell", _pool_cells(), ids=lambda p: p.name)
+def test_diagnose_pool_tables_are_remade_from_the_committed_records(cell: Path):
+    """results/diagnose_pool.py --check re-makes each committed cell's table from its committed
+    evaluations, sizes.json and run configs alone (no store, no artifacts) and compares it byte for
+    byte; a seed folder with a missing evaluation fails it."""
+    import re
+    import subprocess
+    import sys
+
+    suite, shots, rnd = re.fullmatch(r"(.+)-(\d+)shot-round(\d+)", cell.name).groups()
+    seeds = sorted(int(p.name[4:]) for p in cell.glob("seed*"))
+    draws = {len(list(p.glob("pool-draw*"))) for p in cell.glob("seed*")}
+    assert seeds and len(draws) == 1, (cell, seeds, draws)
+    cmd = [sys.executable, str(REPO / "results" / "diagnose_pool.py"), "--suite", suite, "--shots", shots]
+    cmd += ["--round", rnd, "--seeds", ",".join(map(str, seeds)), "--draws", str(draws.pop()), "--check"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_no_results_script_shadows_an_installed_module():
+    """The results/ scripts run with results/ first on sys.path (and import diagnose_common from it),
+    so a script named like an installed module would be imported in its place by any library: a
+    results/coverage.py once broke numba's `import coverage`, and with it every simulator import."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    here = str(REPO / "results")
+    saved = sys.path[:]
+    try:
+        sys.path[:] = [p for p in sys.path if p not in ("", ".", here) and Path(p).resolve() != REPO / "results"]
+        shadowing = [
+            p.name
+            for p in sorted((REPO / "results").glob("*.py"))
+            if p.stem in sys.builtin_module_names or importlib.util.find_spec(p.stem) is not None
+        ]
+    finally:
+        sys.path[:] = saved
+    assert not shadowing, f"results/ scripts named like installed modules (rename them): {shadowing}"
+    # a library's optional import (numba tries `import coverage`, not installed here) is not found
+    # above: import the stack the scripts use the way they run, results/ first on the path
+    code = "import sys; sys.path.insert(0, sys.argv[1]); import numba, robosuite, torch, zarr, prefect, libero"
+    done = subprocess.run([sys.executable, "-c", code, here], capture_output=True, text=True, cwd=REPO)
+    assert done.returncode == 0, (
+        f"the simulator stack does not import with results/ first on sys.path:\n{done.stderr[-2000:]}"
+    )

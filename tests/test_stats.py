@@ -17,9 +17,11 @@ from seil_core.stats import (
     minimum_detectable_difference,
     pair_outcomes,
     paired_difference,
+    paired_difference_nested,
     pairs_by_seed,
     rate_summary,
     rate_summary_from_counts,
+    t_quantile,
     verdict,
     wilson,
 )
@@ -131,7 +133,7 @@ def test_bootstrap_is_deterministic_and_fast():
     seconds = time.perf_counter() - t0
     assert paired_difference(data, n_boot=10000, rng_seed=3) == first
     other = paired_difference(data, n_boot=10000, rng_seed=4)
-    assert other.mean == first.mean and (other.lo, other.hi) != (first.lo, first.hi)
+    assert other.mean == first.mean and other.boot != first.boot  # the bootstrap's own interval moves with its seed
     assert seconds < 1.0, seconds
     one = {0: (rng.random(1000) < 0.5, rng.random(1000) < 0.4)}
     t0 = time.perf_counter()
@@ -251,3 +253,103 @@ def test_pairing_checks_the_start_digest_where_both_record_it():
     assert pair_outcomes(a, [episode(0, 0, False)])[0].tolist() == [True]  # an older record: no digest
     with pytest.raises(ValueError, match="start_digest 'aa' against 'bb'"):
         pair_outcomes(a, [dict(a[0], start_digest="bb")])
+
+
+def test_nested_difference_counts_a_seed_once_however_many_draws():
+    """3 seeds x 4 draws x 100 pairs; each seed's draws agree with each other (+0.5, -0.1, +0.2),
+    the seeds do not. As 12 independent cells the gain of 0.2 looks certain; drawn as 3 seeds, a
+    resample of seed 1 alone (1/27 of them) sits at -0.1, so the interval reaches below 0."""
+    per_seed = {0: (55, 5), 1: (10, 20), 2: (30, 10)}
+    data = {s: {j: pairs(100, a_only, b_only) for j in range(4)} for s, (a_only, b_only) in per_seed.items()}
+    flat = paired_difference({(s, j): data[s][j] for s in data for j in data[s]})
+    assert flat.mean == pytest.approx(0.2) and flat.lo > 0.03 and flat.verdict() == "agrees"
+    d = paired_difference_nested(data)
+    assert d.mean == pytest.approx(0.2) and (d.n_pairs, d.n_seeds, d.mcnemar_p) == (1200, 3, None)
+    assert d.lo < 0 < d.hi and d.verdict() == "inconclusive"
+    assert d.per_seed[1, 3].diff == pytest.approx(-0.1) and len(d.per_seed) == 12
+    assert paired_difference_nested(data) == d  # deterministic given rng_seed
+
+
+def test_nested_difference_with_one_seed_is_the_bootstrap_over_its_draws():
+    """One seed: the draws take the seeds' place, as in paired_difference (means equal, intervals
+    close; the random streams differ). Draws of unequal size and unequal counts per seed are allowed."""
+    data = {0: {j: pairs(100, a_only, b_only) for j, (a_only, b_only) in enumerate([(20, 10), (30, 5), (15, 12)])}}
+    nested = paired_difference_nested(data)
+    flat = paired_difference(data[0])
+    assert nested.mean == pytest.approx(flat.mean) == pytest.approx((0.10 + 0.25 + 0.03) / 3)
+    assert nested.lo == pytest.approx(flat.lo, abs=0.02) and nested.hi == pytest.approx(flat.hi, abs=0.02)
+    ragged = paired_difference_nested({0: {0: pairs(50, 10, 0)}, 1: {0: pairs(80, 0, 8), 1: pairs(40, 4, 4)}})
+    assert ragged.mean == pytest.approx((0.2 + (-0.1 + 0.0) / 2) / 2)
+    assert ragged.lo < ragged.mean < ragged.hi
+    one = paired_difference_nested({"s": {"d": pairs(20, 6, 1)}})
+    assert one.mcnemar_p == pytest.approx(mcnemar_exact_counts(6, 1))
+
+
+@pytest.mark.parametrize(
+    "data, match",
+    [
+        ({}, "at least one seed"),
+        ({0: {}}, "at least one draw"),
+        ({0: {0: (np.ones(3, bool), np.ones(4, bool))}}, "seed 0 draw 0"),
+        ({0: {1: (np.ones(0, bool), np.ones(0, bool))}}, "n >= 1"),
+    ],
+)
+def test_nested_difference_refuses_empty_or_unpaired_input(data, match):
+    with pytest.raises(ValueError, match=match):
+        paired_difference_nested(data)
+
+
+def test_t_quantile_matches_the_tables():
+    for df, table in [(1, 12.7062), (2, 4.3027), (3, 3.1824), (4, 2.7764), (9, 2.2622), (30, 2.0423)]:
+        assert t_quantile(0.975, df) == pytest.approx(table, abs=1e-4), df
+    assert t_quantile(0.95, 5) == pytest.approx(2.0150, abs=1e-4)
+    for bad in [(0.5, 3), (1.0, 3), (0.975, 0)]:
+        with pytest.raises(ValueError, match="t_quantile"):
+            t_quantile(*bad)
+
+
+def test_few_seeds_widen_the_interval_to_students_t_over_the_seed_means():
+    """3 seeds at +0.30, +0.05, +0.10 (200 pairs each): the percentile bootstrap over 3 seeds cannot
+    reach past the seeds' own spread, and excludes 0; Student's t over the 3 seed means (t(0.975, 2) =
+    4.30) is wider and reaches below 0, so the interval is t's and the verdict inconclusive. The same
+    widening applies to the nested bootstrap over seeds and to a rate's interval over seeds; one seed
+    keeps the bootstrap alone."""
+    data = {0: pairs(200, 70, 10), 1: pairs(200, 30, 20), 2: pairs(200, 40, 20)}
+    d = paired_difference(data)
+    means = np.array([0.30, 0.05, 0.10])
+    half = 4.3027 * means.std(ddof=1) / np.sqrt(3)
+    assert d.t == pytest.approx((means.mean() - half, means.mean() + half), abs=1e-4)
+    assert d.boot[0] > 0 and d.lo == d.t[0] < 0 and d.hi == max(d.boot[1], d.t[1]) and d.verdict() == "inconclusive"
+    nested = paired_difference_nested({s: {0: p, 1: p} for s, p in data.items()})
+    assert nested.t == pytest.approx(d.t) and nested.lo <= nested.t[0] and nested.verdict() == "inconclusive"
+    one = paired_difference({0: data[0]})
+    assert one.t is None and (one.lo, one.hi) == one.boot
+    # a rate over seeds: 0.9, 0.5, 0.1 of 100 episodes each; t's interval, cut to [0, 1]
+    r = rate_summary_from_counts({0: (90, 100), 1: (50, 100), 2: (10, 100)})
+    assert (r.seed_lo, r.seed_hi) == (0.0, 1.0)
+    # 2 seeds far apart: t(0.975, 1) = 12.7 reaches past -1 and +1; the interval stops there
+    two = paired_difference({0: pairs(100, 60, 0), 1: pairs(100, 0, 30)})
+    assert two.t[0] < -1 and two.t[1] > 1 and (two.lo, two.hi) == (-1.0, 1.0)
+    # seeds that agree: the bootstrap is already the wider, and is kept
+    same = paired_difference({s: pairs(200, 40, 20) for s in range(3)})
+    assert same.t == pytest.approx((0.1, 0.1)) and (same.lo, same.hi) == same.boot
+
+
+def test_coverage_script_measures_both_intervals():
+    """results/interval_coverage.py (the simulation results/interval_coverage.md holds): every cell's
+    reported interval contains the bootstrap's, so it covers at least as often; at 2 seeds with
+    spread between them it covers more often."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "results" / "interval_coverage.py"
+    cmd = [sys.executable, str(script), "--reps", "40", "--n-boot", "100", "--seeds", "2", "--draws", "1,2"]
+    out = subprocess.run(cmd + ["--seed-sd", "0.15"], capture_output=True, text=True, check=True).stdout
+    rows = [line.strip("|").split("|") for line in out.splitlines() if line.startswith("| 2 |")]
+    assert len(rows) == 2, out
+    for _, _, boot, reported, width in rows:
+        assert 0 <= float(boot) <= float(reported) <= 1 and float(width) > 0
+    assert sum(float(r[3]) for r in rows) > sum(float(r[2]) for r in rows), out
+    bad = subprocess.run(cmd + ["--reps", "0"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "--reps 0" in bad.stderr

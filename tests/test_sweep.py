@@ -3,6 +3,7 @@ computed once and copied; a finished run is never recomputed."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -182,6 +183,24 @@ def test_tiny_sweep_shares_stages_and_skips_finished_runs(tmp_path):
     stages = [redone["run_stages"]["expert-demos"], *redone["rounds"][0]["stages"].values()]
     assert all(s["cached"] for s in stages), stages
     assert redone["rounds"][0]["success_rate"] == first["rounds"][0]["success_rate"]
+    # --done-in: a run whose collected records are finished there is not rerun though its folder
+    # under the root is gone (a fresh clone of results/), and collecting again keeps those records
+    from flows.sweep import collect
+
+    results = tmp_path / "results"
+    collect("mini", root=tmp_path / "art", results=results)
+    run_dir = sweep_folder / record["runs"][0]["run_dir"]
+    shutil.rmtree(run_dir)
+    fourth = subprocess.run(
+        [*cmd, "--done-in", str(results)], env=env, cwd=REPO, capture_output=True, text=True, timeout=600
+    )
+    assert fourth.returncode == 0, fourth.stdout + fourth.stderr
+    assert fourth.stdout.count(f"finished in {results}, not rerun") == 1, fourth.stdout
+    assert fourth.stdout.count("finished before, not rerun") == 1, fourth.stdout
+    assert not run_dir.exists()
+    kept = collect("mini", root=tmp_path / "art", results=results)
+    assert [r["status"] for r in kept["runs"]] == ["finished", "finished"], kept["runs"]
+    assert json.loads((results / "runs" / record["runs"][0]["run"] / "summary.json").read_text()) == redone
 
 
 STOPPING_SWEEP = """\
@@ -264,6 +283,18 @@ def test_sweep_refuses_a_seed_suite_or_shots_it_does_not_hold(tmp_path):
     states = {line.split("  ")[-1]: line.split("  ")[0] for line in res.output.splitlines()}
     assert len(states) == 4 and all(
         state == ("to run" if "-2shot-" in run else "not run (shots not selected)") for run, state in states.items()
+    ), states
+    # --row: only the chosen ablation rows run; a row the sweep lacks is refused, naming its rows
+    res = CliRunner().invoke(app, ["sweep", "--config", str(sweep), "--row", "descending"])
+    assert res.exit_code == 2 and "--row descending: not in" in res.output, res.output
+    assert "its values: ascending, uniform)" in res.output, res.output
+    res = CliRunner().invoke(
+        app, ["sweep", "--config", str(two), "--root", str(tmp_path / "art"), "--dry-run", "--row", "uniform"]
+    )
+    assert res.exit_code == 0, res.output
+    states = {line.split("  ")[-1]: line.split("  ")[0] for line in res.output.splitlines()}
+    assert len(states) == 4 and all(
+        state == ("to run" if "-uniform-" in run else "not run (row not selected)") for run, state in states.items()
     ), states
 
 

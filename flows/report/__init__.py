@@ -12,7 +12,8 @@ re-running it on committed results reproduces the same markdown and CSVs.
 Every success rate carries its 95% Wilson interval and its episode count (pooled over a cell's
 seeds, each seed's rate beside it), from the per-episode evaluation records (`episodes`); every
 ordering is checked on episodes paired by (initial state, E_aug offsets), per seed, with a
-hierarchical bootstrap interval of the difference and a three-way verdict: agrees / inconclusive /
+hierarchical bootstrap interval of the difference (widened to Student's t over the seeds where
+that is wider) and a three-way verdict: agrees / inconclusive /
 disagrees (seil_core/stats.py holds the statistics).
 
 Modules: `summary` (one run's summary.json: views, rounds, stages), `publish` (a run's own record),

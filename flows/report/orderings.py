@@ -4,7 +4,8 @@ and view on per-episode outcomes paired by episode, over the seeds both sides fi
 Each claim "X > Y" compares X's and Y's base-model evaluations episode by episode: per seed, the
 episodes both evaluated from the identical (initial state, E_aug offsets) (`seil_core.stats.
 pair_outcomes`), then the mean over seeds of each seed's difference X - Y with its 95% interval by
-a hierarchical bootstrap (seeds, then the paired episodes within them). The verdict is "agrees"
+a hierarchical bootstrap (seeds, then the paired episodes within them), widened to Student's t
+over the seeds' differences where that is wider (few seeds). The verdict is "agrees"
 only when that interval lies above 0, "disagrees" when it lies below 0, "inconclusive" otherwise
 (`seil_core.stats.verdict`). A seed without per-episode records on either side, or whose episodes
 are not the same ones on both sides, is left out and named in the row's note; a claim with no

@@ -1,7 +1,8 @@
 """The robustness view in the report: LIBERO-PRO's perturbed suites (`robustness.variants`), each a
 view of its own (`summary.ROBUSTNESS` + variant) read like the official one, so its cells carry the
 same Wilson intervals and its SEIL > baseline claim the same paired check (per seed, episodes
-paired by the variant's initial state; a hierarchical bootstrap over seeds, then pairs).
+paired by the variant's initial state; a hierarchical bootstrap over seeds, then pairs, widened to
+Student's t over the seeds where that is wider).
 
 Three tables, only where some finished run measured the view: suite x variant x method (Table I's
 baseline = round 0 and SEIL = the last round, per shot), per round (variant x round, base and EMA)
@@ -26,7 +27,8 @@ ROBUSTNESS_TEXT = (
 CLAIMS_TEXT = (
     "Table I's row, base model: its last round against round 0 of the same runs on each variant, over the "
     "seeds that scored the variant in both, paired by episode (the same variant initial state on both sides, "
-    "lost episodes left out); the difference, its 95% interval (a bootstrap over seeds, then pairs), the MDE and "
+    "lost episodes left out); the difference, its 95% interval (a bootstrap over seeds, then pairs, "
+    "widened to Student's t over the seeds where that is wider), the MDE and "
     "the verdict as in the orderings above (seil_core/stats.py)."
 )
 

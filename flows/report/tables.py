@@ -48,7 +48,8 @@ class Stat:
 
     def summary(self) -> RateSummary | None:
         """The cell's `seil_core.stats.RateSummary` (pooled Wilson interval; over several seeds the
-        mean over seeds with its bootstrap-over-seeds-then-episodes interval); None without
+        mean over seeds with its bootstrap-over-seeds-then-episodes interval, widened to Student's t over
+        the seeds' rates where that is wider); None without
         per-episode records or with a seed of no episode."""
         if self.counts is None or not self.counts or any(n == 0 for _, n in self.counts):
             return None
@@ -75,10 +76,11 @@ class Stat:
         return text + ")"
 
     def csv(self) -> list[str]:
-        """CSV_COLUMNS: the summaries' mean, std, n (seeds) and values (space-separated in seed
-        order), then over the per-episode records: successes, episodes, lost, the pooled rate and its
-        Wilson interval, and over two or more seeds the seed-then-episode bootstrap interval of the
-        mean over seeds; percentages to 2 decimals, empty where not known."""
+        """CSV_COLUMNS: the summaries' mean, std, n (seeds) and values (space-separated in seed order), then
+        over the per-episode records: successes, episodes, lost, the pooled rate and its Wilson
+        interval, and over two or more seeds the seed-then-episode bootstrap interval of the mean
+        over seeds (widened to Student's t where that is wider); percentages to 2 decimals, empty
+        where not known."""
         head = [_pct(self.mean), _pct(self.std), str(self.n), " ".join(_pct(v) for v in self.values)]
         s = self.summary()
         if s is None:

@@ -44,3 +44,4 @@ eval:
 robustness:
   variants: []
   episodes: 10
+  rounds: every
