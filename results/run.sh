@@ -58,10 +58,10 @@ for seed in 0 1 2; do
   step cpu-baseline "$seed" libero_object 1
   step cpu-evolve "$seed" libero_object 1
 done
-# Seeds 3 and 4 of libero_object's `seil` and `control` rows (from scratch; round 0 is computed in the
+# Seeds 3-6 of libero_object's `seil` and `control` rows (from scratch; round 0 is computed in the
 # `seil` run and copied into the `control` one): three seeds leave t(0.975, 2) = 4.30 on the seeds'
-# spread, five t(0.975, 4) = 2.78 (results/README.md, "The protocol"); ~40 min a seed.
-for seed in 3 4; do step cpu-evolve "$seed" libero_object 1 seil control; done
+# spread, five t(0.975, 4) = 2.78, seven 2.45 (results/README.md, "The protocol"); ~30 min a seed.
+for seed in 3 4 5 6; do step cpu-evolve "$seed" libero_object 1 seil control; done
 
 # libero_spatial's baseline cells (1 and 2 shots, ~18 min a step), then issue 19's comparison on
 # libero_spatial at 2 shots: at 1 shot its round-0 policies harvested about 0.5 successes per task

@@ -432,3 +432,17 @@ def test_finished_compares_the_stages_a_run_recorded(tmp_path, monkeypatch):
     assert finished(run, cfg) is None  # no per-stage record: the all-stage hash
     summary(code=sweep_mod.stages_code())
     assert finished(run, cfg) is True
+
+
+def test_committed_counts_only_the_chosen_rows():
+    """`results/run.sh step SWEEP SEED SUITE SHOTS ROW...` skips a step when the runs of those rows are
+    committed, whatever the other rows: cpu-evolve's libero_spatial 2-shot seed 0 has its `seil` and
+    `control` runs in results/, not the fine-tuned ones."""
+    from flows.sweep import committed
+
+    repo = Path(__file__).resolve().parent.parent
+    sweep = repo / "configs" / "sweeps" / "cpu-evolve.yaml"
+    kw = {"results": repo / "results", "seeds": [0], "suites": ["libero_spatial"], "shots": [2]}
+    assert committed(sweep, rows=["seil", "control"], **kw)
+    assert not committed(sweep, rows=["seil", "seil-finetune"], **kw)
+    assert not committed(sweep, **kw)

@@ -1,5 +1,5 @@
 # Issue 19's main comparison at CPU scale: baseline (round 0) vs SEIL at rounds 1 and 2 vs the
-# control, 3 seeds (5 for libero_object 1 shot, rows seil and control), on the held-out protocol
+# control, 3 seeds (7 for libero_object 1 shot, rows seil and control), on the held-out protocol
 # (configs/cpu-scale.yaml): libero_object at 1 shot;
 # libero_spatial at 2 (results/run.sh selects those steps), because its 1-shot round-0 policies succeed
 # 2.3% [1.1, 4.7] of the time (n=300), about 0.5 successes per task per round of 24 rollouts; the
@@ -17,7 +17,7 @@
 base: ../cpu-scale.yaml
 suites: [libero_object, libero_spatial]
 shots: [1, 2]
-seeds: [0, 1, 2, 3, 4]  # 3 and 4: libero_object 1 shot, rows seil and control only (results/run.sh)
+seeds: [0, 1, 2, 3, 4, 5, 6]  # 3-6: libero_object 1 shot, rows seil and control only (results/run.sh)
 run:
   evolution: {rounds: 2}
   rollout: {per_model: 12, mix: base-default-ema-eaug}
