@@ -579,6 +579,35 @@ def test_control_row_is_paired_with_seil_by_seed(tmp_path: Path):
     ]
 
 
+def test_seil_is_checked_against_the_control_at_round_1_where_both_went_past_it(tmp_path: Path):
+    """Runs of three rounds: SEIL > control is checked on the last round and, as "at round 1", on
+    round 1 of both rows (SEIL 0.7 / 0.6 against the control's 0.5 / 0.5 there, 0.5 against 0.5 at
+    the last round); runs whose round 1 is their last get no round-1 claim (it would repeat the
+    last round's)."""
+    three = {
+        (row, 1, seed): ([(0.4, 0.4, None, None), (r1, r1, None, None), (0.5, 0.5, None, None)], 0.1, None)
+        for row, by_seed in {"seil": {0: 0.7, 1: 0.6}, "control": {0: 0.5, 1: 0.5}}.items()
+        for seed, r1 in by_seed.items()
+    }
+    found = section(markdown(write_sweep(tmp_path / "a", "c", ["seil", "control"], three)), "## Against the paper's")
+    r1 = table_row(found, "SEIL > control at round 1")
+    assert r1[1:7] == [
+        "libero_object",
+        "1",
+        "official",
+        "65.0 / 50.0",
+        "0: 70.0 / 50.0 (+20.0); 1: 60.0 / 50.0 (+10.0)",
+        "40 (2)",
+    ]
+    assert table_row(found, "SEIL > control (pool not grown)")[4:6] == [
+        "50.0 / 50.0",
+        "0: 50.0 / 50.0 (+0.0); 1: 50.0 / 50.0 (+0.0)",
+    ]
+    two = last_rounds({"seil": {0: 0.7}, "control": {0: 0.5}})
+    found = section(markdown(write_sweep(tmp_path / "b", "c", ["seil", "control"], two)), "## Against the paper's")
+    assert "SEIL > control (pool not grown)" in found and "at round 1" not in found
+
+
 def test_control_rows_are_checked_against_their_own_round_0(tmp_path: Path):
     """`control` and `control-finetune` (and `seil-finetune`) against the round 0 of the same runs:
     what a new training seed, more steps, or fine-tuned SEIL does to the baseline. Round 0 at 40

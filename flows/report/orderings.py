@@ -50,6 +50,14 @@ ROUND0_CLAIMS = (
     ("control fine-tuned > baseline (more steps, same pool)", "control-finetune"),
     ("SEIL fine-tuned > baseline", "seil-finetune"),
 )
+# Orderings between two rows at an intermediate round, checked where both rows went past it (their
+# last round is later): SEIL's gain over the control is not only its last round's (issue 19: "at
+# every round up to saturation"), and from scratch the two rounds have differed (seed 0: round 1
+# 72, round 2 59). (claim, better row, worse row, round)
+ROUND_CLAIMS = (
+    ("SEIL > control at round 1", "seil", "control", 1),
+    ("SEIL > control at round 1, both fine-tuned", "seil-finetune", "control-finetune", 1),
+)
 MODEL = "base"
 NOT_CHECKED = "not checked"
 # The MDE's reference discordance: two independent arms of equal rate discord in 2p(1-p) <= 1/2 of
@@ -129,6 +137,11 @@ def orderings(sweep: Sweep) -> list[dict]:
             for claim, better, worse in ORDERINGS
             if better in rows and worse in rows
         ]
+        for claim, better, worse, k in ROUND_CLAIMS:
+            sides = [_finished(rows.get(better, [])), _finished(rows.get(worse, []))]
+            past = [{s for s, r in side.items() if len(r.summary.get("rounds", [])) > k + 1} for side in sides]
+            if past[0] & past[1]:
+                claims.append((claim, {s: sides[0][s] for s in past[0]}, k, {s: sides[1][s] for s in past[1]}, k))
         for claim, better, b_round, worse, w_round in claims:
             seeds = sorted(better.keys() & worse.keys())
             if not seeds:

@@ -98,7 +98,8 @@ def ablation_markdown(sweep: Sweep) -> list[str]:
 
 
 ORDERINGS_TEXT = (
-    "Base model, last round (SEIL > baseline: against round 0 of the same runs), over the seeds both "
+    'Base model, last round (SEIL > baseline: against round 0 of the same runs; a claim "at round k": '
+    "round k of both rows, over the seeds whose runs went past it), over the seeds both "
     "sides finished; the official initial states, and the perturbed view where both sides measured it. "
     "Each claim is checked on per-episode outcomes paired by episode: the same (initial state, E_aug "
     "offsets) on both sides, lost episodes left out. Difference: the mean over seeds of each seed's "
