@@ -2,12 +2,13 @@
 from the committed per-episode evaluation records (results/runs/*/round-*/eval-<model>.json).
 
     .venv/bin/python results/intervals.py [--runs 'cpu-table1-*-seil-seed*'] [--dir results/runs]
-        [--model base] [--view official]
+        [--model base] [--view official] [--rounds 0,last]
 
 A thin command line over seil_core/stats.py (the statistics `seil report` prints). Runs whose names
 differ only in the seed are pooled. Each arm's rate comes with a 95% Wilson interval over its
 episodes (lost episodes left out). Round 0 (the baseline) against the last round (SEIL) is paired
-per seed by episode (the same initial state and E_aug offsets in both rounds); the difference is the
+per seed by episode (the same initial state and E_aug offsets in both rounds; `--rounds A,B` pairs
+round B with round A instead); the difference is the
 mean over seeds of each seed's difference, with its 95% interval by a hierarchical bootstrap (seeds,
 then episodes within them), widened to Student's t over the seeds where that is wider. Verdict on
 "the last round is higher": agrees when the interval lies above 0, disagrees when below 0,
@@ -51,12 +52,26 @@ def main() -> None:
     ap.add_argument("--dir", type=Path, default=RUNS, help="folder holding the run folders (default: results/runs)")
     ap.add_argument("--model", default="base", choices=["base", "ema"])
     ap.add_argument("--view", default="official", choices=["official", "perturbed"])
+    ap.add_argument(
+        "--rounds",
+        default="0,last",
+        help="the two rounds compared, earlier first: A,B (B may be 'last'; default 0,last: the baseline "
+        "against the last round); a run without round B is left out, with a line on stderr",
+    )
     args = ap.parse_args()
+    first, _, second = args.rounds.partition(",")
+    try:
+        r_a, r_b = int(first), (None if second == "last" else int(second))
+    except ValueError:
+        ap.error(
+            f"--rounds {args.rounds!r}: expected two rounds A,B (integers; B may be 'last'), such as 0,last or 1,2"
+        )
+    label_a, label_b = f"round {r_a}", ("last round" if r_b is None else f"round {r_b}")
     groups: dict[str, list[Path]] = {}
     for run in sorted(args.dir.glob(args.runs)):
         groups.setdefault(re.sub(r"-seed\d+$", "", run.name), []).append(run)
     print(f"{args.model} model, {args.view} view; rates in %, 95% intervals")
-    print("| runs | seeds | round 0 | last round | paired difference (pairs) | MDE | verdict |")
+    print(f"| runs | seeds | {label_a} | {label_b} | paired difference (pairs) | MDE | verdict |")
     print("|---|---|---|---|---|---|---|")
     for name, runs in groups.items():
         before, after, pairs = [], [], {}
@@ -64,11 +79,15 @@ def main() -> None:
             match = re.search(r"-seed(\d+)$", run.name)
             seed = int(match.group(1)) if match else run.name
             last = max(int(p.name[6:]) for p in run.glob("round-*"))
-            r0, rl = episodes(run, 0, args.model, args.view), episodes(run, last, args.model, args.view)
+            later = last if r_b is None else r_b
+            if not (run / f"round-{later:03d}").is_dir() or not (run / f"round-{r_a:03d}").is_dir():
+                print(f"{run.name}: has no round {r_a} or {later}, left out", file=sys.stderr)
+                continue
+            r0, rl = episodes(run, r_a, args.model, args.view), episodes(run, later, args.model, args.view)
             before.append(r0)
             after.append(rl)
             try:
-                a, b = pair_outcomes(rl, r0)  # last round minus round 0
+                a, b = pair_outcomes(rl, r0)  # round B minus round A
             except ValueError as e:
                 print(f"{run.name}: not paired: {e}", file=sys.stderr)
                 continue

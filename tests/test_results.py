@@ -31,9 +31,12 @@ def _table_rows(text: str) -> list[str]:
 
 
 # the globs the READMEs quote, in the folders that hold them (the old protocol's records are archived)
-INTERVAL_RUNS = (
+INTERVAL_RUNS = (  # (runs, folder, extra arguments)
     ("cpu-table1-*-seil-seed*", "results/archive/old-protocol/runs"),
     ("cpu-control-*-control-seed*", "results/archive/old-protocol/runs"),
+    # round 2 against round 1 of cpu-evolve's libero_object rows (results/README.md, issue 19)
+    ("cpu-evolve-libero_object-1shot-*-seed*", "results/runs", "--rounds", "1,2"),
+    ("cpu-evolve-libero_object-1shot-*-seed*", "results/runs", "--rounds", "1,2", "--view", "perturbed"),
 )
 
 
@@ -54,8 +57,9 @@ def _reported() -> set[str]:
     lines |= {
         line for table in (REPO / "results" / "diagnose").rglob("table.md") for line in table.read_text().splitlines()
     }
-    for runs, folder in INTERVAL_RUNS:
+    for runs, folder, *extra in INTERVAL_RUNS:
         cmd = [sys.executable, str(REPO / "results" / "intervals.py"), "--runs", runs, "--dir", str(REPO / folder)]
+        cmd += extra
         lines |= set(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines())
     for runs in REPLAY_RUNS:
         cmd = [sys.executable, str(REPO / "results" / "replay.py"), "--dir", str(REPO / runs)]
