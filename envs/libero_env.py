@@ -104,6 +104,7 @@ def make(
     seed: int | None = None,
     sim: str = "fast",
     textures: bool = True,
+    like: LiberoEnv | None = None,
 ) -> LiberoEnv:
     """Build the env for one task. `seed` seeds the env's own RNG, used when reset() is given no
     seed (E_aug offsets); `antialias=False` renders without multisampling (about 1.4x faster).
@@ -111,7 +112,13 @@ def make(
     with robosuite's own step (three passes per substep); they agree to the constraint solver's
     tolerance, not bit for bit. `textures=False` compiles the scene without its image textures
     (140 of a libero_object scene's 230 MB; physics unchanged, bit for bit: bench/memory.py
-    --check-textures), for state-mode envs that never render; such an env refuses to render."""
+    --check-textures), for state-mode envs that never render; such an env refuses to render.
+    `like`: an env built with the same arguments whose compiled model (and renderers, E_aug and
+    placement caches) this one shares instead of compiling its own: each further env of a scene
+    then costs its MjData and Python objects (~5 MB instead of ~100-230 MB), what a worker stepping
+    several episodes together needs (`envs.workers`). Nothing here writes the model during an
+    episode (a placement draw moves fixtures in it and puts them back before it returns), so
+    envs sharing one step independently; their states are their own."""
     spec = get_task(suite, task)
     if obs not in OBS_MODES:
         raise ValueError(f"unknown obs mode {obs!r}; valid: {', '.join(OBS_MODES)}")
@@ -121,8 +128,18 @@ def make(
         raise ValueError(f"image_size must be an int in 8..1024, got {image_size!r}")
     if not textures and obs != "state":
         raise ValueError(f"textures=False is for state-mode envs that never render, not obs={obs!r}")
+    build = (spec.suite, spec.index, obs, int(image_size), bool(antialias), sim, bool(textures))
+    if like is not None and like.build != build:
+        raise ValueError(f"like= must be an env built with the same arguments: it is {like.build}, this one {build}")
     return LiberoEnv(
-        spec, obs_mode=obs, image_size=int(image_size), antialias=antialias, seed=seed, sim=sim, textures=textures
+        spec,
+        obs_mode=obs,
+        image_size=int(image_size),
+        antialias=antialias,
+        seed=seed,
+        sim=sim,
+        textures=textures,
+        like=like,
     )
 
 
@@ -141,19 +158,27 @@ def _strip_file_textures(xml: str) -> str:
 
 
 @contextlib.contextmanager
-def _compiling(textures: bool):
+def _compiling(textures: bool, shared: tuple | None = None, keys: list | None = None):
     # robosuite compiles the scene inside the env's constructor (MjSim.from_xml_string), before
     # any hook of its can be set; patched for that call only (callers hold quiet_stdout's lock):
     # the compiled model comes from envs.model_cache when it holds it, and `textures=False`
-    # compiles the scene with its image textures replaced by flat ones.
+    # compiles the scene with its image textures replaced by flat ones. `shared` (model key,
+    # MjModel): served instead when the scene's XML has that key; the key of the model used is
+    # appended to `keys`.
     from robosuite.utils.binding_utils import MjSim
 
-    from envs.model_cache import compile_model
+    from envs.model_cache import compile_model, model_key
 
     original = MjSim.__dict__["from_xml_string"]
 
     def from_xml_string(cls, xml):
-        return cls(compile_model(xml if textures else _strip_file_textures(xml)))
+        xml = xml if textures else _strip_file_textures(xml)
+        key = model_key(xml)
+        if keys is not None:
+            keys.append(key)
+        if shared is not None and shared[0] == key:
+            return cls(shared[1])
+        return cls(compile_model(xml))
 
     MjSim.from_xml_string = classmethod(from_xml_string)
     try:
@@ -175,6 +200,7 @@ class LiberoEnv:
         seed: int | None = None,
         sim: str = "fast",
         textures: bool = True,
+        like: LiberoEnv | None = None,
     ):
         import_robosuite()
         from libero.libero.envs.env_wrapper import ControlEnv
@@ -194,7 +220,9 @@ class LiberoEnv:
         rng_state = np.random.get_state()
         np.random.seed(FIXTURE_SEED)
         try:
-            with quiet_stdout(), _compiling(textures):
+            keys: list[str] = []
+            shared = (like._model_key, like._model) if like is not None else None
+            with quiet_stdout(), _compiling(textures, shared, keys):
                 wrapper = ControlEnv(
                     bddl_file_name=spec.bddl_file,
                     use_camera_obs=False,
@@ -213,6 +241,9 @@ class LiberoEnv:
             observable.set_enabled(False)
         self._model = self.raw.sim.model._model
         self._data = self.raw.sim.data._data
+        self._model_key = keys[-1] if keys else None
+        self.build = (spec.suite, spec.index, obs_mode, int(image_size), bool(antialias), sim, bool(textures))
+        self.shares_model = like is not None and self._model is like._model
         self._robot = self.raw.robots[0]
         self.sim = sim
         if sim == "fast":
@@ -232,7 +263,9 @@ class LiberoEnv:
         self.task_objects = _goal_entities(problem["goal_state"])
         self._articulated = {p[1] for p in self.goal_predicates if p[0] in _ARTICULATION_PREDICATES}
         self._object_states_size = object_states_size(spec.suite)
-        self._renderers: dict[int, mujoco.Renderer] = {}
+        # Renderers depend on the model only (update_scene takes the data): shared with `like`,
+        # which owns (and frees) them.
+        self._renderers: dict[int, mujoco.Renderer] = like._renderers if self.shares_model else {}
         self._scene_option = mujoco.MjvOption()
         self._scene_option.geomgroup[0] = 0  # robosuite hides collision geoms (group 0)
         if not antialias:
@@ -243,7 +276,9 @@ class LiberoEnv:
         self._ended: str | None = None
         self._warnings0 = np.zeros(len(_UNSTABLE_WARNINGS), dtype=np.int64)
         self.last_reset_info: dict = {}
-        self._eaug_cache: dict = {}  # E_aug's per-task and per-initial-state references
+        # E_aug's per-task and per-initial-state references and the placements drawn: functions
+        # of the scene, so an env sharing `like`'s model shares them too
+        self._eaug_cache: dict = like._eaug_cache if self.shares_model else {}
 
     # ----- episode control -------------------------------------------------------------------
     def reset(
@@ -560,6 +595,9 @@ class LiberoEnv:
         return self._t
 
     def close(self) -> None:
+        """Free the env (one whose model others share after them: it frees the renderers)."""
+        if self.shares_model:
+            self._renderers = {}
         for renderer in self._renderers.values():
             # mujoco 2.3.7's Renderer has no close(); free its GL resources explicitly.
             renderer._mjr_context.free()

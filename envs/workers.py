@@ -11,10 +11,18 @@ its textures 140 of them) and after building one hands back what the build left 
 worker (bench/memory.py). Jobs arrive task by task and the pool gives a worker the jobs of the env
 it holds first, so keeping one env rebuilds nothing in rollouts or evaluations.
 
+Batches (`batch` > 1 with a `batch_fn`): jobs with the same env and the same `batch_key` (not
+None) are sent to one worker together, up to `batch` of them, and `batch_fn(envs, jobs)` steps
+them side by side, one env each (a policy then runs one forward pass over all of them: see
+`seil_core.rollout.policy_episodes`). The extra envs share the first one's compiled model
+(`envs.libero_env.make(like=...)`: ~5 MB each instead of a scene's 100-230 MB). Which jobs form a
+batch depends on the job list and `batch` alone (consecutive jobs of one key in list order), never
+on the number of workers or on timing, so results stay the same at any worker count.
+
 Every job yields exactly one Result: a worker that crashes (segfault, os._exit) or hangs past
-`timeout_s` is killed and replaced, and its job is retried (`retries` times) or reported failed with
-the reason; an exception raised by episode_fn is reported with its traceback (not retried: it
-would most likely raise again).
+`timeout_s` (per job of its batch) is killed and replaced, and its jobs are retried (`retries`
+times; a batch as the same batch) or reported failed with the reason; an exception raised by
+episode_fn is reported with its traceback (not retried: it would most likely raise again).
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ import os
 import signal
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from multiprocessing.connection import wait
 from typing import Any
@@ -58,6 +66,7 @@ class Job:
     payload: Any = None  # whatever episode_fn needs (policy path, horizon, ...)
     job_id: Any = None  # set by the pool to the job's position when None
     attempt: int = 1  # set by the pool: 1, then 2.. on retries after a crash/hang
+    batch_key: Any = None  # jobs of one env and one (not None) batch_key may be stepped together
 
     @property
     def env_key(self) -> tuple | None:
@@ -100,8 +109,41 @@ def release_build_memory() -> None:
         pass
 
 
-def _worker_main(conn, episode_fn: Callable, max_envs: int) -> None:
-    envs: collections.OrderedDict = collections.OrderedDict()
+def _close_all(envs: list) -> None:
+    for env in reversed(envs):  # the envs sharing the first one's model before it
+        env.close()
+
+
+def _envs_for(envs: collections.OrderedDict, job: Job, n: int, max_envs: int) -> list:
+    """`n` envs of the job's key, built (the first compiled, the others sharing its model) or reused."""
+    from envs.libero_env import make
+
+    key = job.env_key
+    if key not in envs:
+        while len(envs) >= max_envs:
+            _close_all(envs.popitem(last=False)[1])
+        envs[key] = []
+    envs.move_to_end(key)
+    held = envs[key]
+    while len(held) < n:
+        held.append(
+            make(
+                job.suite,
+                job.task,
+                obs=job.obs,
+                image_size=job.image_size,
+                antialias=job.antialias,
+                sim=job.sim,
+                textures=job.textures,
+                like=held[0] if held else None,
+            )
+        )
+        release_build_memory()
+    return held[:n]
+
+
+def _worker_main(conn, episode_fn: Callable, max_envs: int, batch_fn: Callable | None = None) -> None:
+    envs: collections.OrderedDict = collections.OrderedDict()  # env key -> the envs of that key
     while True:
         try:
             msg = conn.recv()
@@ -109,39 +151,27 @@ def _worker_main(conn, episode_fn: Callable, max_envs: int) -> None:
             break
         if msg is None:
             break
-        job: Job = msg
+        jobs: tuple[Job, ...] = msg
+        ids = [job.job_id for job in jobs]
         t0 = time.perf_counter()
         try:
-            env = None
-            key = job.env_key
-            if key is not None:
-                if key not in envs:
-                    from envs.libero_env import make
-
-                    while len(envs) >= max_envs:
-                        envs.popitem(last=False)[1].close()
-                    envs[key] = make(
-                        job.suite,
-                        job.task,
-                        obs=job.obs,
-                        image_size=job.image_size,
-                        antialias=job.antialias,
-                        sim=job.sim,
-                        textures=job.textures,
-                    )
-                    release_build_memory()
-                envs.move_to_end(key)
-                env = envs[key]
-            value = episode_fn(env, job)
-            reply = ("ok", job.job_id, value, time.perf_counter() - t0)
+            key = jobs[0].env_key
+            held = _envs_for(envs, jobs[0], len(jobs), max_envs) if key is not None else [None] * len(jobs)
+            if len(jobs) > 1:
+                values = list(batch_fn(held, list(jobs)))
+                if len(values) != len(jobs):
+                    raise RuntimeError(f"batch_fn returned {len(values)} values for {len(jobs)} jobs")
+            else:
+                values = [episode_fn(held[0], jobs[0])]
+            reply = ("ok", ids, values, time.perf_counter() - t0)
         except Exception:
-            reply = ("error", job.job_id, traceback.format_exc(), time.perf_counter() - t0)
+            reply = ("error", ids, traceback.format_exc(), time.perf_counter() - t0)
         try:
             conn.send(reply)
         except Exception:  # an unpicklable return value: report it instead of dying
-            conn.send(("error", job.job_id, traceback.format_exc(), time.perf_counter() - t0))
-    for env in envs.values():
-        env.close()
+            conn.send(("error", ids, traceback.format_exc(), time.perf_counter() - t0))
+    for held in envs.values():
+        _close_all(held)
 
 
 @contextlib.contextmanager
@@ -159,25 +189,31 @@ def _environ(values: dict[str, str]):
 
 
 class _Worker:
-    def __init__(self, ctx, episode_fn, max_envs: int, env: dict[str, str]):
+    def __init__(self, ctx, episode_fn, max_envs: int, env: dict[str, str], batch_fn=None):
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(
-            target=_worker_main, args=(child, episode_fn, max_envs), daemon=True, name="seil-env-worker"
+            target=_worker_main, args=(child, episode_fn, max_envs, batch_fn), daemon=True, name="seil-env-worker"
         )
         with _environ(env):
             self.process.start()
         child.close()
-        self.job: Job | None = None
+        self.unit: tuple[Job, ...] | None = None  # the jobs it is running (one, or a batch)
         self.deadline = float("inf")
         self.started = 0.0
         self.last_key = None
 
-    def send(self, job: Job, timeout_s: float) -> None:
-        self.job = job
+    def send(self, unit: tuple[Job, ...], timeout_s: float) -> None:
+        self.unit = unit
         self.started = time.monotonic()
-        self.deadline = self.started + timeout_s
-        self.last_key = job.env_key
-        self.conn.send(job)
+        self.deadline = self.started + timeout_s * len(unit)
+        self.last_key = unit[0].env_key
+        try:
+            self.conn.send(unit)
+        except (BrokenPipeError, ConnectionResetError, OSError):
+            # The worker died before it could take the jobs (while idle, or starting): they stay
+            # assigned, so the pool's next look at it handles the death as a crash (replace the
+            # worker, retry the jobs, name the exit reason).
+            pass
 
     def kill(self) -> None:
         if self.process.is_alive():
@@ -220,13 +256,21 @@ class WorkerPool:
         retries: int = 1,
         max_envs_per_worker: int = 1,
         mujoco_gl: str | None = None,
+        batch: int = 1,
+        batch_fn: Callable[[list, list[Job]], list] | None = None,
     ):
         if n_workers < 1:
             raise ValueError(f"n_workers must be >= 1, got {n_workers}")
         if timeout_s <= 0 or retries < 0:
             raise ValueError(f"timeout_s must be > 0 and retries >= 0, got {timeout_s}, {retries}")
+        if not isinstance(batch, int) or batch < 1:
+            raise ValueError(f"batch must be an int >= 1 (jobs a worker steps together), got {batch!r}")
+        if batch > 1 and batch_fn is None:
+            raise ValueError(f"batch={batch} needs a batch_fn(envs, jobs) that steps the jobs side by side")
         self.n_workers = n_workers
         self.episode_fn = episode_fn
+        self.batch = batch
+        self.batch_fn = batch_fn
         self.timeout_s = timeout_s
         self.retries = retries
         self.max_envs = max_envs_per_worker
@@ -238,25 +282,42 @@ class WorkerPool:
         self._workers: list[_Worker] = []
         self.replaced = 0  # workers replaced after a crash or hang
 
+    def units(self, jobs: Sequence[Job]) -> list[tuple[Job, ...]]:
+        """What the workers are sent: each job alone, or (`batch` > 1) consecutive jobs of one env
+        and one `batch_key` together, up to `batch` of them, in the order of their first job."""
+        if self.batch == 1:
+            return [(job,) for job in jobs]
+        units: list[list[Job]] = []
+        open_units: dict[tuple, list[Job]] = {}
+        for job in jobs:
+            if job.batch_key is None or job.env_key is None:
+                units.append([job])
+                continue
+            key = (job.env_key, job.batch_key)
+            unit = open_units.get(key)
+            if unit is None or len(unit) >= self.batch:
+                unit = open_units[key] = []
+                units.append(unit)
+            unit.append(job)
+        return [tuple(u) for u in units]
+
     def map(self, jobs: Iterable[Job], progress: Callable[[int, int, Result], None] | None = None) -> Iterator[Result]:
-        """Run `jobs`, yielding results in completion order; `progress(done, total, result)` is
-        called after each. A job without job_id gets its position in `jobs`."""
-        queue = collections.deque(
-            job if job.job_id is not None else replace(job, job_id=i) for i, job in enumerate(jobs)
-        )
-        total, done = len(queue), 0
+        """Run `jobs`, yielding results in completion order (a batch's together); `progress(done,
+        total, result)` is called after each. A job without job_id gets its position in `jobs`."""
+        listed = [job if job.job_id is not None else replace(job, job_id=i) for i, job in enumerate(jobs)]
+        queue = collections.deque(self.units(listed))
+        total, done = len(listed), 0
         history: dict[Any, list[str]] = collections.defaultdict(list)
         try:
-            while queue or any(w.job is not None for w in self._workers):
+            while queue or any(w.unit is not None for w in self._workers):
                 self._dispatch(queue)
-                busy = [w for w in self._workers if w.job is not None]
+                busy = [w for w in self._workers if w.unit is not None]
                 # Wake at least every second: an exception raised into this thread (a stopping
                 # process's interrupt, flows.stages.interrupt_stages) lands only between waits.
                 timeout = max(0.0, min(min(w.deadline for w in busy) - time.monotonic(), 1.0))
                 ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout=timeout))
                 for w in busy:
-                    result = self._collect(w, ready, queue, history)
-                    if result is not None:
+                    for result in self._collect(w, ready, queue, history):
                         done += 1
                         if progress is not None:
                             progress(done, total, result)
@@ -265,7 +326,7 @@ class WorkerPool:
             # An abandoned map (consumer stopped, KeyboardInterrupt) must not leave workers
             # running jobs whose results the next map() would misread.
             for w in list(self._workers):
-                if w.job is not None:
+                if w.unit is not None:
                     w.kill()
                     self._workers.remove(w)
 
@@ -278,68 +339,76 @@ class WorkerPool:
 
     def _dispatch(self, queue: collections.deque) -> None:
         while queue:
-            idle = [w for w in self._workers if w.job is None]
+            idle = [w for w in self._workers if w.unit is None]
             if not idle:
                 if len(self._workers) >= self.n_workers:
                     return
-                idle = [_Worker(self._ctx, self.episode_fn, self.max_envs, self._env)]
+                idle = [_Worker(self._ctx, self.episode_fn, self.max_envs, self._env, self.batch_fn)]
                 self._workers.append(idle[0])
             for w in idle:
                 if not queue:
                     return
-                # Prefer a job whose env this worker already holds.
-                pick = next((j for j in queue if j.env_key == w.last_key), queue[0])
+                # Prefer jobs whose env this worker already holds.
+                pick = next((u for u in queue if u[0].env_key == w.last_key), queue[0])
                 queue.remove(pick)
                 w.send(pick, self.timeout_s)
 
-    def _collect(self, w: _Worker, ready: set, queue: collections.deque, history: dict) -> Result | None:
-        job = w.job
+    def _collect(self, w: _Worker, ready: set, queue: collections.deque, history: dict) -> list[Result]:
+        unit = w.unit
         seconds = time.monotonic() - w.started
         if w.conn in ready or w.conn.poll():
             try:
-                status, job_id, value, seconds = w.conn.recv()
+                status, ids, value, seconds = w.conn.recv()
             except (EOFError, OSError):
                 pass  # died while sending: handled as a crash below
             else:
-                w.job = None
+                w.unit = None
                 w.deadline = float("inf")
                 ok = status == "ok"
-                return Result(
-                    job_id=job_id,
-                    job=job,
-                    ok=ok,
-                    value=value if ok else None,
-                    error="" if ok else value,
-                    attempts=job.attempt,
-                    worker_pid=w.process.pid,
-                    seconds=seconds,
-                    history=history.pop(job_id, []),
-                )
+                return [
+                    Result(
+                        job_id=job.job_id,
+                        job=job,
+                        ok=ok,
+                        value=value[i] if ok else None,
+                        error="" if ok else value,
+                        attempts=job.attempt,
+                        worker_pid=w.process.pid,
+                        seconds=seconds,
+                        history=history.pop(job.job_id, []),
+                    )
+                    for i, job in enumerate(unit)
+                ]
         if w.process.sentinel in ready or not w.process.is_alive():
             w.process.join(1)
             reason = _exit_reason(w.process.exitcode)
         elif time.monotonic() >= w.deadline:
-            reason = f"timeout: episode ran longer than {self.timeout_s:g} s (worker killed)"
+            what = "episode" if len(unit) == 1 else f"batch of {len(unit)} episodes"
+            reason = f"timeout: {what} ran longer than {self.timeout_s * len(unit):g} s (worker killed)"
         else:
-            return None
+            return []
         pid = w.process.pid
         w.kill()
         self._workers.remove(w)
         self.replaced += 1
-        if job.attempt <= self.retries:
-            history[job.job_id].append(f"attempt {job.attempt}: {reason}")
-            queue.appendleft(replace(job, attempt=job.attempt + 1))
-            return None
-        return Result(
-            job_id=job.job_id,
-            job=job,
-            ok=False,
-            error=reason,
-            attempts=job.attempt,
-            worker_pid=pid,
-            seconds=seconds,
-            history=history.pop(job.job_id, []),
-        )
+        if unit[0].attempt <= self.retries:
+            for job in unit:
+                history[job.job_id].append(f"attempt {job.attempt}: {reason}")
+            queue.appendleft(tuple(replace(job, attempt=job.attempt + 1) for job in unit))
+            return []
+        return [
+            Result(
+                job_id=job.job_id,
+                job=job,
+                ok=False,
+                error=reason,
+                attempts=job.attempt,
+                worker_pid=pid,
+                seconds=seconds,
+                history=history.pop(job.job_id, []),
+            )
+            for job in unit
+        ]
 
     def close(self) -> None:
         for w in self._workers:

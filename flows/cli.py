@@ -189,8 +189,21 @@ SIM_HELP = (
 )
 
 
+ENV_BATCH_HELP = (
+    "Episodes each worker steps side by side, the policy choosing all their actions in one forward pass "
+    "(their envs share one compiled scene); 1: one episode at a time. Results depend on it at float precision "
+    "only; it is recorded in the output. A LIBERO-PRO variant's episodes step one at a time."
+)
+
+
 def sim_option() -> typer.models.OptionInfo:
     return typer.Option("fast", "--sim", help=SIM_HELP)
+
+
+def env_batch_option() -> typer.models.OptionInfo:
+    from seil_core.rollout import ENV_BATCH
+
+    return typer.Option(ENV_BATCH, "--env-batch", min=1, max=64, help=ENV_BATCH_HELP)
 
 
 def parse_tasks(value: str | None) -> list | None:
@@ -557,6 +570,7 @@ def rollout(
     out: str = typer.Option(..., help="Trajectory store to write (every episode, success or not)."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
     sim: str = sim_option(),
+    env_batch: int = env_batch_option(),
 ) -> None:
     """Recorded rollouts: every episode of the policy, success or not, into a store."""
     from seil_core.rollout import progress_bar, record_rollouts
@@ -580,6 +594,7 @@ def rollout(
                 overwrite=overwrite,
                 progress=bar,
                 sim=sim,
+                env_batch=env_batch,
             )
     wins = sum(m.success for m in store.metas())
     typer.echo(
@@ -637,6 +652,7 @@ def eval_(
     out: str | None = typer.Option(None, help="Write the results as JSON here."),
     overwrite: bool = typer.Option(False, help="Replace OUT if it exists."),
     sim: str = sim_option(),
+    env_batch: int = env_batch_option(),
 ) -> None:
     """Success rate per task and mean, by LIBERO's protocol (official initial states; with --variant, a
     LIBERO-PRO perturbed suite's)."""
@@ -671,7 +687,9 @@ def eval_(
     with reported(ValueError, RuntimeError):
         with progress_bar(f"eval {'EMA' if ema else policy if policy == 'expert' else 'base'}") as bar:
             if variant is None:
-                results = evaluate(policy, suite, eaug=_eaug(eaug_magnitude), progress=bar, **common)
+                results = evaluate(
+                    policy, suite, eaug=_eaug(eaug_magnitude), progress=bar, env_batch=env_batch, **common
+                )
             else:
                 from seil_core.robustness import evaluate_variant
 

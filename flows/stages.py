@@ -138,6 +138,7 @@ def record_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: i
         overwrite=True,
         progress=_progress("episodes"),
         sim=cfg.sim,
+        env_batch=cfg.env_batch,
     )
     metas = store.metas()
     return {"episodes": len(metas), "successes": sum(m.success for m in metas)}
@@ -237,6 +238,7 @@ def eval_body(cfg: RunConfig, out: str, policy: Artifact, model: str, round: int
             horizon=cfg.horizon,
             progress=_progress("episodes", view if len(views) > 1 else ""),
             sim=cfg.sim,
+            env_batch=cfg.env_batch,
         )
         for view, eaug in views.items()
     }
@@ -314,7 +316,7 @@ def _progress(unit: str, what: str = ""):
 @dataclass(frozen=True)
 class Stage:
     """One stage: its body, the kind of artifact it makes and the parts of the RunConfig it uses:
-    top-level `scope` fields (suite, tasks, obs, seed, horizon, sim) and whole `sections`, whose dumps
+    top-level `scope` fields (suite, tasks, obs, seed, horizon, sim, env_batch) and whole `sections`, whose dumps
     (less their scheduling fields, `Section.key_dump`) go into its cache key. `workers` is in no key:
     it says how many processes compute a stage, never what it computes.
 
@@ -345,17 +347,19 @@ class Stage:
 
 
 _SIM = ("suite", "tasks", "seed", "horizon", "sim")  # what a stage that steps the simulator also depends on
+# ... and one whose policy episodes a worker steps side by side (results differ at float precision)
+_BATCHED_SIM = (*_SIM, "env_batch")
 STAGES = {
     s.name: s
     for s in [
         Stage("expert-demos", "store", demos_body, ("suite", "tasks", "obs", "seed", "sim"), ("demos",)),
         Stage("train-policy", "checkpoint", train_body, ("obs", "seed"), ("policy",)),
-        Stage("record", "store", record_body, _SIM, ("rollout",)),
+        Stage("record", "store", record_body, _BATCHED_SIM, ("rollout",)),
         Stage("train-selector", "selector", selector_body, ("seed",), ("selector",)),
         # Whether the selector scores is its input (an artifact or None), already in the key.
         Stage("select", "store", select_body, ("seed",), ("selection",)),
         Stage("merge-pool", "store", merge_body, (), ()),
-        Stage("evaluate", "json", eval_body, _SIM, ("eval",)),
+        Stage("evaluate", "json", eval_body, _BATCHED_SIM, ("eval",)),
         Stage("evaluate-robustness", "json", robustness_body, _SIM, ("robustness",)),
     ]
 }

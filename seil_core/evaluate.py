@@ -43,6 +43,7 @@ from seil_core.rollout import (
     _EVAL,
     EpisodeOutcome,
     EpisodeSpec,
+    batch_key,
     check_run_args,
     episode_seed,
     outcome_of,
@@ -68,6 +69,7 @@ def evaluate(
     progress: Callable[[int, int, EpisodeOutcome], None] | None = None,
     pool: WorkerPool | None = None,
     sim: str = "fast",
+    env_batch: int | None = None,
 ) -> dict[str, Any]:
     """Success rates of a policy on `suite` (LIBERO's protocol; module docstring).
 
@@ -75,9 +77,11 @@ def evaluate(
     `tasks`: indices or names (None: every task of the suite the policy knows); `videos`: MP4s of
     the first N episodes per task into `video_dir`; `horizon`: override the suite's horizon (quick
     checks only: then it is not LIBERO's protocol); `sim`: the physics stepping, 'fast' or 'exact'
-    (envs/fast_sim.py), recorded in the result; `progress(done, total, outcome)` after each
-    episode. Returns a JSON-ready dict: per-task and mean success rate (fractions in [0, 1]), every
-    episode's outcome, the settings."""
+    (envs/fast_sim.py), recorded in the result; `env_batch`: episodes a worker steps side by side,
+    one forward pass of the policy over them (None: the pool's, or `seil_core.rollout.ENV_BATCH`;
+    results depend on it at float precision), recorded too; `progress(done, total, outcome)` after
+    each episode. Returns a JSON-ready dict: per-task and mean success rate (fractions in [0, 1]),
+    every episode's outcome, the settings."""
     from envs.suites import SETTLE_STEPS
     from seil_core.actors import resolve_policy
 
@@ -107,6 +111,7 @@ def evaluate(
                     # an episode that renders nothing needs no textures (140 MB of a worker's memory)
                     textures=res.obs_mode != "state" or video is not None,
                     job_id=(task.index, j),
+                    batch_key=batch_key(res.spec),
                     payload=EpisodeSpec(
                         res.spec, horizon=horizon, record=False, video_path=video, video_size=video_size
                     ),
@@ -116,7 +121,8 @@ def evaluate(
     rows: dict[tuple, dict] = {}
     t0 = time.perf_counter()
     with ExitStack() as stack:
-        for done, result in enumerate(pool_for(pool, workers, stack).map(jobs), 1):
+        runner = pool_for(pool, workers, stack, env_batch)
+        for done, result in enumerate(runner.map(jobs), 1):
             task_index, j = result.job_id
             outcome = outcome_of(result, res.spec.source, by_index[task_index], j)
             rows[(task_index, j)] = episode_row(result, outcome, "official")
@@ -133,6 +139,7 @@ def evaluate(
         "source": res.spec.source,
         "obs_mode": res.obs_mode,
         "sim": sim,
+        "env_batch": runner.batch,
         "episodes_per_task": episodes,
         "protocol": "libero" if eaug is None and horizon is None else "custom",
         "initial_states": "official" if eaug is None else "official + E_aug offsets",

@@ -295,11 +295,28 @@ class TemporalAggregator:
         return (w[:, None] * np.stack(rows)).sum(0) / w.sum()
 
 
+class EpisodeState:
+    """One episode's memory in a PolicyRunner: its task row, observation history, temporal
+    aggregation and (execution 'chunk') queued actions."""
+
+    def __init__(self, task: int, history: int, chunk: int, temporal_k: float):
+        self.task = task
+        self.history: deque[dict[str, np.ndarray]] = deque(maxlen=history)
+        self.aggregator = TemporalAggregator(chunk, temporal_k)
+        self.queue: deque[np.ndarray] = deque()
+
+
 class PolicyRunner:
     """One policy acting in an env: `reset(task)` at the start of each episode, then `act(obs)`
     per step. `execution`: 'aggregate' (temporal aggregation, the default), 'chunk' (predict a
     chunk, execute it open-loop, predict again) or 'first' (first action of a fresh chunk every
-    step; the CPU prototype measured 0% with it)."""
+    step; the CPU prototype measured 0% with it).
+
+    Several episodes at once (a worker stepping envs side by side): `start(task)` gives each its
+    `EpisodeState`; per step, `observe(state, obs)` for each, then `actions(states)`, which runs
+    one forward pass over every episode that needs a prediction. Alone, an episode's actions are
+    bit for bit those of `act`; in a batch they differ at float precision (the matrix products of
+    a batch of 1-3 rows round differently from those of 4 or more)."""
 
     def __init__(
         self,
@@ -325,8 +342,7 @@ class PolicyRunner:
         self.device = torch.device(device)
         self.source = source
         self.execution = execution
-        self._aggregator = TemporalAggregator(config.chunk, config.temporal_k)
-        self._task: int | None = None
+        self._episode: EpisodeState | None = None  # the episode of reset()/act()
         self._traced: dict[tuple, torch.jit.ScriptModule] = {}  # input shapes -> the traced model
 
     @property
@@ -355,12 +371,22 @@ class PolicyRunner:
         known = ", ".join(f"{i}: {n}" for i, n in zip(self.task_indices, self.task_names))
         raise PolicyError(f"task {task!r} is not one this policy was trained on ({self.source}); known tasks: {known}")
 
+    def start(self, task: int | str) -> EpisodeState:
+        """A new episode of `task` (suite index or name), with empty history and aggregation."""
+        cfg = self.config
+        return EpisodeState(self.task_row(task), cfg.history, cfg.chunk, cfg.temporal_k)
+
     def reset(self, task: int | str) -> None:
         """Start an episode of `task` (suite index or name): clears the history and aggregation buffers."""
-        self._task = self.task_row(task)
-        self._history: deque[dict[str, np.ndarray]] = deque(maxlen=self.config.history)
-        self._aggregator.reset()
-        self._queue: deque[np.ndarray] = deque()
+        self._episode = self.start(task)
+
+    @property
+    def _task(self) -> int | None:
+        return None if self._episode is None else self._episode.task
+
+    @property
+    def _history(self) -> deque:
+        return self._episode.history
 
     def _frame(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         frame = {}
@@ -385,22 +411,40 @@ class PolicyRunner:
             frame[key] = x
         return frame
 
-    def _observe(self, obs: dict[str, np.ndarray]) -> None:
-        if self._task is None:
+    def observe(self, state: EpisodeState, obs: dict[str, np.ndarray]) -> None:
+        """Add this step's observation to the episode's history (checked: PolicyError if bad)."""
+        state.history.append(self._frame(obs))
+
+    def _current(self) -> EpisodeState:
+        if self._episode is None:
             raise PolicyError("call reset(task) before act()")
-        self._history.append(self._frame(obs))
+        return self._episode
 
     @torch.no_grad()
+    def predict_chunks(self, states: Sequence[EpisodeState]) -> np.ndarray:
+        """The chunk each episode's history predicts now, (len(states), chunk, 7) un-normalised,
+        by one forward pass (episodes whose histories differ in length: one pass per length)."""
+        out = np.empty((len(states), self.config.chunk, self.config.action_dim), np.float32)
+        by_length: dict[int, list[int]] = {}
+        for i, st in enumerate(states):
+            by_length.setdefault(len(st.history), []).append(i)
+        for rows in by_length.values():
+            batch = {
+                k: torch.from_numpy(np.stack([np.stack([f[k] for f in states[i].history]) for i in rows])).to(
+                    self.device
+                )
+                for k in self.config.obs_keys
+            }
+            task = torch.tensor([states[i].task for i in rows], device=self.device)
+            chunks = self._forward(batch, task)[:, -1].cpu().numpy()
+            out[rows] = self.normalizer.unnormalize("action", chunks)
+        return out
+
     def predict_chunk(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Add `obs` to the history and return the chunk predicted from it, (chunk, 7) un-normalised."""
-        self._observe(obs)
-        batch = {
-            k: torch.from_numpy(np.stack([f[k] for f in self._history]))[None].to(self.device)
-            for k in self.config.obs_keys
-        }
-        task = torch.tensor([self._task], device=self.device)
-        chunk = self._forward(batch, task)[0, -1].cpu().numpy()
-        return self.normalizer.unnormalize("action", chunk)
+        state = self._current()
+        self.observe(state, obs)
+        return self.predict_chunks([state])[0]
 
     def _forward(self, batch: dict[str, torch.Tensor], task: torch.Tensor) -> torch.Tensor:
         """The model's forward pass, traced (`torch.jit.trace`) once per input shape and dtype. The
@@ -421,20 +465,32 @@ class PolicyRunner:
             self._traced[key] = traced
         return traced(batch, task)
 
+    def actions(self, states: Sequence[EpisodeState]) -> list[np.ndarray]:
+        """This step's (7,) action of each episode (float64, un-normalised), by the runner's
+        execution mode, its gripper command snapped to -1, 0 or +1 (`snap_gripper`); each
+        episode's observation of this step `observe`d first. One forward pass over the episodes
+        that need a prediction (execution 'chunk': those whose queue is empty)."""
+        need = [st for st in states if self.execution != "chunk" or not st.queue]
+        chunks = dict(zip(map(id, need), self.predict_chunks(need))) if need else {}
+        out = []
+        for st in states:
+            if self.execution == "aggregate":
+                action = st.aggregator.step(chunks[id(st)])
+            elif self.execution == "first":
+                action = chunks[id(st)][0].astype(np.float64)
+            else:
+                if not st.queue:
+                    st.queue.extend(chunks[id(st)].astype(np.float64))
+                action = st.queue.popleft()
+            out.append(snap_gripper(action))
+        return out
+
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The (7,) action for this step (float64, un-normalised), by the runner's execution mode,
         its gripper command snapped to -1, 0 or +1 (`snap_gripper`)."""
-        if self.execution == "aggregate":
-            action = self._aggregator.step(self.predict_chunk(obs))
-        elif self.execution == "first":
-            action = self.predict_chunk(obs)[0].astype(np.float64)
-        else:
-            if self._queue:
-                self._observe(obs)  # the history still sees every frame
-            else:
-                self._queue.extend(self.predict_chunk(obs).astype(np.float64))
-            action = self._queue.popleft()
-        return snap_gripper(action)
+        state = self._current()
+        self.observe(state, obs)  # in 'chunk' mode the history sees every frame, queued or not
+        return self.actions([state])[0]
 
 
 def snap_gripper(action: np.ndarray) -> np.ndarray:

@@ -39,6 +39,10 @@ from seil_core.demos import episode_data
 from seil_core.store import atomic_output
 
 _ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never share E_aug offsets
+# Episodes a worker steps side by side, one forward pass of the policy over them (`policy_episodes`;
+# bench/simulator.py measures the policy's share of a step by batch size). Results depend on it at
+# float precision, so it is part of every run's settings; 1 is one episode at a time.
+ENV_BATCH = 8
 _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
 
 
@@ -55,65 +59,151 @@ class EpisodeSpec:
     fps: int = 20  # LIBERO's control rate
 
 
+class _Episode:
+    """One policy episode's bookkeeping in a worker (`policy_episode`, `policy_episodes`): reset to
+    the job's start, record each step, the outcome and the timings."""
+
+    def __init__(self, env, job: Job):
+        self.env, self.job = env, job
+        self.spec: EpisodeSpec = job.payload
+        self.t_start, self.cpu_start = time.perf_counter(), time.process_time()
+        self.obs = env.reset(init_state=job.init_state, placement=job.placement, eaug=job.eaug, seed=job.seed)
+        self.reset_info = dict(env.last_reset_info)
+        size = self.spec.first_frame_size
+        self.first_frame = env.first_frame(size) if size else None
+        self.horizon = self.spec.horizon or env.spec.horizon
+        self.video = _agentview(env, self.spec) if self.spec.video_path else None
+        self.frames = [self.video(self.obs)] if self.video else []
+        self.observations: list = []
+        self.actions: list = []
+        self.success, self.reason, self.t, self.done = False, "", 0, False
+        self.act_s = self.loop_s = 0.0
+        self.state = None  # the policy's EpisodeState when stepped in a batch
+        self.reset_s = time.perf_counter() - self.t_start  # the reset, its first frame
+
+    def fail(self, reason: str) -> None:
+        """End the episode before its step (a policy error, a bad action)."""
+        self.reason, self.done = reason, True
+
+    def step(self, action) -> None:
+        """Check the actor's action and take it."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (7,) or not np.isfinite(action).all():
+            finite = bool(np.isfinite(action).all())
+            return self.fail(f"bad action from the policy: shape {action.shape}, finite {finite}")
+        if self.spec.record:
+            self.observations.append(self.obs)
+            self.actions.append(action)
+        self.obs, done, info = self.env.step(action)
+        self.t += 1
+        if self.video:
+            self.frames.append(self.video(self.obs))
+        self.success = bool(info["success"])
+        if done:
+            self.reason, self.done = info["failure_reason"], True
+        elif self.t >= self.horizon:
+            self.reason, self.done = "" if self.success else "horizon", True
+
+    def result(self, seconds: float | None = None, cpu_seconds: float | None = None) -> dict:
+        out = {
+            "success": self.success,
+            "failure_reason": self.reason,
+            "steps": self.t,
+            "reset_info": self.reset_info,
+            "first_frame": self.first_frame,
+            "seconds": time.perf_counter() - self.t_start if seconds is None else seconds,
+            "cpu_seconds": time.process_time() - self.cpu_start if cpu_seconds is None else cpu_seconds,
+            "loop_seconds": self.loop_s,
+            "act_seconds": self.act_s,
+            "video": None,
+        }
+        if self.spec.record and self.observations:
+            out["data"] = episode_data(self.observations, self.actions)
+        if self.video and len(self.frames) > 1:
+            out["video"] = write_video(self.frames, self.spec.video_path, self.spec.fps)
+        return out
+
+
 def policy_episode(env, job: Job) -> dict:
     """Worker-side: reset to the job's initial state (E_aug on top), LIBERO's settle steps (in
     reset), then the actor until success, the horizon or an unstable sim. observations[t] is what
     the actor saw before actions[t]."""
     spec: EpisodeSpec = job.payload
-    t_start, cpu_start = time.perf_counter(), time.process_time()
     actor = actor_for(spec.actor, env)
-    obs = env.reset(init_state=job.init_state, placement=job.placement, eaug=job.eaug, seed=job.seed)
-    reset_info = dict(env.last_reset_info)
-    first_frame = env.first_frame(spec.first_frame_size) if spec.first_frame_size else None
+    ep = _Episode(env, job)
     actor.reset(env.spec.name)
-    horizon = spec.horizon or env.spec.horizon
-    video = _agentview(env, spec) if spec.video_path else None
-    frames = [video(obs)] if video else []
-    observations, actions = [], []
-    success, reason, act_s, t = False, "", 0.0, 0
     t_loop = time.perf_counter()
     with _inference(spec.actor):
-        for t in range(1, horizon + 1):
+        while not ep.done:
             t0 = time.perf_counter()
             try:
-                action = np.asarray(actor.act(obs), dtype=np.float64)
+                action = actor.act(ep.obs)
             except Exception as e:  # a policy bug ends this episode, not the whole run
-                reason = f"policy error: {type(e).__name__}: {e}"
-                t -= 1
+                ep.fail(f"policy error: {type(e).__name__}: {e}")
                 break
-            act_s += time.perf_counter() - t0
-            if action.shape != (7,) or not np.isfinite(action).all():
-                reason = f"bad action from the policy: shape {action.shape}, finite {bool(np.isfinite(action).all())}"
-                t -= 1
-                break
-            if spec.record:
-                observations.append(obs)
-                actions.append(action)
-            obs, done, info = env.step(action)
-            if video:
-                frames.append(video(obs))
-            success = bool(info["success"])
-            if done:
-                reason = info["failure_reason"]
-                break
-        else:
-            reason = "" if success else "horizon"
-    out = {
-        "success": success,
-        "failure_reason": reason,
-        "steps": t,
-        "reset_info": reset_info,
-        "first_frame": first_frame,
-        "seconds": time.perf_counter() - t_start,
-        "cpu_seconds": time.process_time() - cpu_start,
-        "loop_seconds": time.perf_counter() - t_loop,
-        "act_seconds": act_s,
-        "video": None,
-    }
-    if spec.record and observations:
-        out["data"] = episode_data(observations, actions)
-    if video and len(frames) > 1:
-        out["video"] = write_video(frames, spec.video_path, spec.fps)
+            ep.act_s += time.perf_counter() - t0
+            ep.step(action)
+    ep.loop_s = time.perf_counter() - t_loop
+    return ep.result()
+
+
+def batchable(actor: ActorSpec) -> bool:
+    """Whether episodes of `actor` can be stepped side by side with one forward pass (a trained
+    checkpoint; reference actors and factories run one episode at a time)."""
+    return actor.factory is None and actor.policy != EXPERT
+
+
+def policy_episodes(envs: Sequence, jobs: Sequence[Job]) -> list[dict]:
+    """Worker-side: the jobs' episodes stepped side by side, one env each (`envs.workers` batches:
+    jobs of one env key and one actor), the policy choosing every live episode's action in one
+    forward pass (`PolicyRunner.actions`). Each episode is `policy_episode`'s, to float precision
+    (a batched forward pass rounds differently); its `act_seconds` and `seconds` count its share
+    of each pass. An error of one episode's observation ends that episode; an error of the pass
+    ends every live one."""
+    spec: EpisodeSpec = jobs[0].payload
+    if len({job.payload.actor for job in jobs}) != 1:
+        raise ValueError("a batch's jobs must share one actor")
+    if not batchable(spec.actor) or len(jobs) == 1:
+        return [policy_episode(env, job) for env, job in zip(envs, jobs)]
+    runner = actor_for(spec.actor, envs[0])
+    cpu0 = time.process_time()
+    episodes = []
+    for env, job in zip(envs, jobs):
+        ep = _Episode(env, job)
+        ep.state = runner.start(env.spec.name)
+        episodes.append(ep)
+    # wall seconds each episode accounts for: its reset, its steps, its share of each pass
+    share = {id(ep): ep.reset_s for ep in episodes}
+    with _inference(spec.actor):
+        live = [ep for ep in episodes if not ep.done]
+        while live:
+            t0 = time.perf_counter()
+            ready = []
+            for ep in live:
+                try:
+                    runner.observe(ep.state, ep.obs)
+                    ready.append(ep)
+                except Exception as e:
+                    ep.fail(f"policy error: {type(e).__name__}: {e}")
+            try:
+                actions = runner.actions([ep.state for ep in ready]) if ready else []
+            except Exception as e:
+                for ep in ready:
+                    ep.fail(f"policy error: {type(e).__name__}: {e}")
+                ready, actions = [], []
+            per_episode = (time.perf_counter() - t0) / max(1, len(ready))
+            for ep, action in zip(ready, actions):
+                ep.act_s += per_episode
+                t1 = time.perf_counter()
+                ep.step(action)
+                share[id(ep)] += per_episode + time.perf_counter() - t1
+            live = [ep for ep in live if not ep.done]
+    cpu = time.process_time() - cpu0
+    total = sum(share.values()) or 1.0
+    out = []
+    for ep in episodes:
+        ep.loop_s = share[id(ep)] - ep.reset_s
+        out.append(ep.result(seconds=share[id(ep)], cpu_seconds=cpu * share[id(ep)] / total))
     return out
 
 
@@ -257,16 +347,39 @@ def check_run_args(suite: str, *, episodes: int, seed: int, horizon: int | None,
         raise ValueError(f"horizon must be 1..{HORIZON[suite]} (the suite's) steps, got {horizon}")
 
 
-def pool_for(pool: WorkerPool | None, workers: int, stack: ExitStack) -> WorkerPool:
-    """The caller's pool (its episode function must be policy_episode), or a new one closed with
-    `stack`."""
+def pool_for(pool: WorkerPool | None, workers: int, stack: ExitStack, env_batch: int | None = None) -> WorkerPool:
+    """The caller's pool (its episode function must be policy_episode; `env_batch`, when given, its
+    batch), or a new one closed with `stack`, whose workers step `env_batch` (None: `ENV_BATCH`)
+    episodes side by side. The pool's `batch` is what the run records."""
+    if env_batch is not None:
+        check_env_batch(env_batch)
     if pool is not None:
         if pool.episode_fn is not policy_episode:
             raise ValueError("pool must run seil_core.rollout.policy_episode episodes")
+        if env_batch is not None and pool.batch != env_batch:
+            raise ValueError(
+                f"the pool steps {pool.batch} episodes side by side; the run asks for env_batch={env_batch}"
+            )
         return pool
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-    return stack.enter_context(WorkerPool(workers, policy_episode))
+    return stack.enter_context(policy_pool(workers, ENV_BATCH if env_batch is None else env_batch))
+
+
+def policy_pool(workers: int, env_batch: int = ENV_BATCH, **kwargs) -> WorkerPool:
+    """A WorkerPool of policy episodes, `env_batch` stepped side by side (`policy_episodes`)."""
+    check_env_batch(env_batch)
+    return WorkerPool(workers, policy_episode, batch=env_batch, batch_fn=policy_episodes, **kwargs)
+
+
+def check_env_batch(env_batch) -> None:
+    if not isinstance(env_batch, int) or isinstance(env_batch, bool) or not 1 <= env_batch <= 64:
+        raise ValueError(f"env_batch (episodes a worker steps side by side) must be an int in 1..64, got {env_batch!r}")
+
+
+def batch_key(actor: ActorSpec):
+    """A job's `batch_key`: its actor when episodes of it can share a forward pass, else None."""
+    return actor if batchable(actor) else None
 
 
 @dataclass(frozen=True)
@@ -300,6 +413,7 @@ def record_rollouts(
     sim: str = "fast",
     starts: str = "sampled",
     placement_seed: int | None = None,
+    env_batch: int | None = None,
 ):
     """Roll out one model: `episodes` per task, every episode recorded into the store at `out`.
 
@@ -311,7 +425,10 @@ def record_rollouts(
     called as progress(done, total, outcome) after each episode; `pool`: a WorkerPool running
     `policy_episode` to use instead of starting `workers` processes; `starts`: 'sampled' or
     'official' (module docstring); `placement_seed`: the seed of the sampled starts (None: `seed`;
-    give base and EMA the same one so they start from the same scenes). Returns the store, read-only."""
+    give base and EMA the same one so they start from the same scenes); `env_batch`: episodes a
+    worker steps side by side, one forward pass over them (None: the pool's, or `ENV_BATCH`),
+    recorded in the store.
+    Returns the store, read-only."""
     return record_rollouts_many(
         [RolloutRequest(policy_ckpt, out, ema)],
         suite,
@@ -330,6 +447,7 @@ def record_rollouts(
         pool=pool,
         starts=starts,
         placement_seed=placement_seed,
+        env_batch=env_batch,
     )[0]
 
 
@@ -352,6 +470,7 @@ def record_rollouts_many(
     sim: str = "fast",
     starts: str = "sampled",
     placement_seed: int | None = None,
+    env_batch: int | None = None,
 ) -> list:
     """Several models (typically base and EMA) rolled out at the same time through one pool, each
     into its own store; arguments as in `record_rollouts`, shared by every request. Every store is
@@ -407,6 +526,7 @@ def record_rollouts_many(
                         image_size=res.image_size,
                         sim=sim,
                         job_id=(r, task.index, j),
+                        batch_key=batch_key(res.spec),
                         payload=EpisodeSpec(res.spec, horizon=horizon, record=True, first_frame_size=first_frame_size),
                     )
                 )
@@ -429,7 +549,8 @@ def record_rollouts_many(
                 else:
                     lost[r].append(item)
 
-        for result in pool_for(pool, workers, stack).map(jobs):
+        runner = pool_for(pool, workers, stack, env_batch)
+        for result in runner.map(jobs):
             r, task_index, j = result.job_id
             res, task = resolved[r], task_of[task_index]
             outcome = outcome_of(result, res.spec.source, task, j)
@@ -496,6 +617,7 @@ def record_rollouts_many(
                     "placement_seed": placement_seed if sampled else None,
                     "obs_mode": res.obs_mode,
                     "sim": sim,
+                    "env_batch": runner.batch,
                     "horizon": horizon or res.tasks[0].horizon,
                     "lost": lost[r],
                 },

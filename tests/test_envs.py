@@ -341,3 +341,34 @@ def test_articulation_goal_joint_in_object_states_and_success():
         assert e.success() and obs["object_states"][7] == pytest.approx(joint.range[1])
     finally:
         e.close()
+
+
+@pytest.mark.slow
+def test_envs_sharing_a_compiled_scene_step_as_separate_envs():
+    """make(like=env): the second env serves the first's MjModel (no compile, ~5 MB) and its states
+    are its own: stepped side by side with different actions, each pair matches an env of its own
+    bit for bit. An env built with other arguments is refused as `like`."""
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (2, 15, 7))
+    a = make("libero_object", 1, textures=False)
+    b = make("libero_object", 1, textures=False, like=a)
+    assert b.shares_model and b._model is a._model and not a.shares_model
+    a.reset(0)
+    b.reset(3, eaug=EAug(magnitude=0.02), seed=5)
+    for t in range(15):
+        a.step(actions[0, t])
+        b.step(actions[1, t])
+    side_by_side = [a.get_state(), b.get_state()]
+    b.close()
+    a.close()
+    for i, start in enumerate([dict(init_state=0), dict(init_state=3, eaug=EAug(magnitude=0.02), seed=5)]):
+        alone = make("libero_object", 1, textures=False)
+        assert not alone.shares_model
+        alone.reset(**start)
+        for t in range(15):
+            alone.step(actions[i, t])
+        np.testing.assert_array_equal(alone.get_state(), side_by_side[i])
+        if i == 0:
+            with pytest.raises(ValueError, match="same arguments"):
+                make("libero_object", 1, like=alone)  # textures=True: another scene
+        alone.close()

@@ -10,17 +10,16 @@ import pytest
 from typer.testing import CliRunner
 
 from envs.eaug import EAug
-from envs.workers import WorkerPool
 from seil_core.actors import PolicyError, ZeroActor
 from seil_core.evaluate import evaluate
-from seil_core.rollout import policy_episode
+from seil_core.rollout import policy_pool
 
 SUITE = "libero_object"
 
 
 @pytest.fixture(scope="module")
 def pool():
-    with WorkerPool(2, policy_episode) as p:
+    with policy_pool(2) as p:  # the default batch: a worker steps its episodes side by side
         yield p
 
 

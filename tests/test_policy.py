@@ -387,3 +387,51 @@ def test_ema_debias_averages_the_iterates_without_the_initial_weights():
         torch.testing.assert_close(e, expect)
     with pytest.raises(ValueError, match="warm-up must be one of none, timm, debias, got 'x'"):
         EMA(model, warmup="x")
+
+
+@pytest.mark.parametrize("execution", ["aggregate", "chunk", "first"])
+def test_episodes_side_by_side_act_as_alone(execution):
+    """PolicyRunner.actions over several episodes: one episode alone is act() bit for bit; in a
+    batch each episode's actions are its own (its history, task and aggregation), to float
+    precision, with one forward pass per step."""
+    cfg = PolicyConfig.preset("cpu", **TINY, obs_mode="state", dropout=0.0)
+    torch.manual_seed(0)
+    model = BakuPolicy(cfg, n_tasks=2, lowdim_dims=DIMS).eval()
+    shapes = {k: (DIMS[k],) for k in cfg.obs_keys}
+
+    def runner():
+        return PolicyRunner(
+            model, cfg, Normalizer({}, {}), task_indices=[0, 1], task_names=["a", "b"],
+            instructions=["do a", "do b"], suite="libero_object", obs_shapes=shapes, execution=execution,
+        )  # fmt: skip
+
+    rng = np.random.default_rng(1)
+    tasks = [0, 1, 1, 0, 1]
+    obs = [[{k: rng.normal(size=DIMS[k]).astype(np.float32) for k in cfg.obs_keys} for _ in tasks] for _ in range(12)]
+    alone = []
+    for i, task in enumerate(tasks):
+        one = runner()
+        one.reset(task)
+        alone.append(np.stack([one.act(obs[t][i]) for t in range(12)]))
+    single = runner()
+    state = single.start(tasks[0])
+    solo = []
+    for t in range(12):
+        single.observe(state, obs[t][0])
+        solo.append(single.actions([state])[0])
+    np.testing.assert_array_equal(np.stack(solo), alone[0])  # a batch of one is act(), bit for bit
+    batched = runner()
+    calls = []
+    batched._forward = lambda b, task, f=batched._forward: calls.append(len(task)) or f(b, task)
+    states = [batched.start(task) for task in tasks]
+    together = [[] for _ in tasks]
+    for t in range(12):
+        for st, o in zip(states, obs[t]):
+            batched.observe(st, o)
+        for i, a in enumerate(batched.actions(states)):
+            together[i].append(a)
+    for i in range(len(tasks)):
+        np.testing.assert_allclose(np.stack(together[i]), alone[i], rtol=0, atol=1e-5)
+    assert not np.allclose(alone[0], alone[1])  # the episodes' actions are their own
+    want = [5] * 12 if execution != "chunk" else [5 if t % cfg.chunk == 0 else None for t in range(12)]
+    assert calls == [c for c in want if c is not None]  # one pass per step over every episode

@@ -12,10 +12,9 @@ import zarr
 from typer.testing import CliRunner
 
 from envs.eaug import EAug
-from envs.workers import WorkerPool
 from seil_core import actors
 from seil_core.actors import PolicyError, ZeroActor
-from seil_core.rollout import RolloutRequest, policy_episode, record_rollouts, record_rollouts_many
+from seil_core.rollout import RolloutRequest, policy_pool, record_rollouts, record_rollouts_many
 from seil_core.store import TrajectoryStore
 
 SUITE = "libero_object"
@@ -24,7 +23,7 @@ STATE_KEYS = {"action", "joint_states", "gripper_states", "ee_states", "object_s
 
 @pytest.fixture(scope="module")
 def pool():
-    with WorkerPool(2, policy_episode) as p:
+    with policy_pool(2) as p:  # the default batch: a worker steps its episodes side by side
         yield p
 
 
@@ -263,6 +262,34 @@ def test_rollouts_are_identical_whatever_the_worker_count(pool, expert_store, tm
         a, b = two.read_key(key), one.read_key(key)
         assert a.shape == b.shape and np.array_equal(a, b), key
     assert np.abs(one.read_key("action")).max() > 0
+
+
+@pytest.mark.slow
+def test_episodes_stepped_side_by_side_are_the_episodes_one_at_a_time(expert_store, tmp_path):
+    """env_batch 3 (a worker steps 3 episodes at once, one forward pass over them) against 1: the
+    same starts, offsets, lengths and outcomes, actions and states equal to float precision (a
+    batched pass rounds differently), and each store records its env_batch."""
+    from seil_core.train import train
+
+    tiny = dict(
+        n_layer=1, n_head=2, n_embd=32, repr_dim=32, lang_hidden=32, lang_dim=16, batch_size=8,
+        lang_encoder="learned", checkpoint_every=10, log_every=5,
+    )  # fmt: skip
+    ckpt = str(train(expert_store.path, tmp_path / "policy", steps=3, overrides=tiny, progress=False))
+    kw = dict(episodes=4, horizon=10, eaug=EAug(magnitude=0.02), seed=3, first_frame_size=64, workers=1)
+    alone = record_rollouts(ckpt, SUITE, out=tmp_path / "alone.zarr", env_batch=1, **kw)
+    batched = record_rollouts(ckpt, SUITE, out=tmp_path / "batched.zarr", env_batch=3, **kw)
+    recorded = [zarr.open_group(st.path, mode="r").attrs["rollout"]["env_batch"] for st in (alone, batched)]
+    assert recorded == [1, 3]
+    for a, b in zip(alone.metas(), batched.metas()):
+        assert (a.length, a.success, a.eaug_offsets, a.extra["start_digest"]) == (
+            b.length, b.success, b.eaug_offsets, b.extra["start_digest"]
+        )  # fmt: skip
+    for key in alone.keys:
+        np.testing.assert_allclose(batched.read_key(key), alone.read_key(key), rtol=0, atol=1e-4, err_msg=key)
+    np.testing.assert_array_equal(batched.first_frames(), alone.first_frames())  # rendered before any step
+    with pytest.raises(ValueError, match="env_batch .* must be an int in 1..64"):
+        record_rollouts(ckpt, SUITE, out=tmp_path / "x.zarr", env_batch=0, **kw)
 
 
 # ---------------------------------------------------------------------------- bad input

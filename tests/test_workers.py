@@ -103,3 +103,56 @@ def test_env_built_once_per_worker_and_reused():
     assert all(r.ok for r in results), [r.error for r in results]
     assert all(r.value[2:] == (3, (16,)) for r in results)
     assert len({r.value[:2] for r in results}) == 1  # same process, same env object: reused
+
+
+def batch_episode(envs, jobs):
+    """Test batch: one value per job, its attempt and the batch's size; 'crash-once' in any job
+    crashes the batch's first attempt."""
+    if any(job.payload == "crash-once" for job in jobs) and jobs[0].attempt == 1:
+        os._exit(4)
+    return [("batch", job.job_id, len(jobs), job.attempt, os.getpid()) for job in jobs]
+
+
+def test_batches_are_consecutive_jobs_of_one_key_whatever_the_worker_count():
+    jobs = [Job("s", t, payload=i, batch_key="a", job_id=i) for i, t in enumerate([0, 0, 1, 0, 0, 1, 0])]
+    jobs.append(Job("s", 0, payload="solo", job_id=7))  # no batch_key: alone
+    jobs.append(Job("s", 0, payload="b", batch_key="b", job_id=8))  # another actor: its own batch
+    pool = WorkerPool(1, episode, batch=3, batch_fn=batch_episode)
+    units = [[j.job_id for j in u] for u in pool.units(jobs)]
+    assert units == [[0, 1, 3], [2, 5], [4, 6], [7], [8]]
+    assert [[j.job_id for j in u] for u in WorkerPool(4, episode, batch=3, batch_fn=batch_episode).units(jobs)] == units
+    assert [[j.job_id for j in u] for u in WorkerPool(1, episode).units(jobs)] == [[i] for i in range(9)]
+
+
+def test_batches_need_an_env_and_a_batch_fn():
+    jobs = [Job(None, payload=i, batch_key="a") for i in range(5)]  # no env (suite None): never batched
+    assert [len(u) for u in WorkerPool(2, episode, batch=4, batch_fn=batch_episode).units(jobs)] == [1] * 5
+    with pytest.raises(ValueError, match="batch_fn"):
+        WorkerPool(1, episode, batch=2)
+    with pytest.raises(ValueError, match="batch must be an int >= 1"):
+        WorkerPool(1, episode, batch=0, batch_fn=batch_episode)
+
+
+@pytest.mark.slow
+def test_a_crashed_batch_is_retried_as_a_batch():
+    jobs = [Job("libero_object", 0, payload=p, batch_key="a") for p in ("x", "crash-once", "y")]
+    with WorkerPool(1, episode, batch=3, batch_fn=batch_episode, timeout_s=300) as pool:
+        results = pool.run(jobs)
+        assert pool.replaced == 1
+    assert [r.job_id for r in results] == [0, 1, 2]
+    assert all(r.ok and r.attempts == 2 and r.value[2:4] == (3, 2) for r in results)
+    assert all("exit code 4" in r.history[0] for r in results)
+    assert len({r.worker_pid for r in results}) == 1
+
+
+def test_a_worker_that_died_while_idle_is_a_crash_and_its_job_is_retried():
+    # A worker killed between jobs: sending it the next job must not raise BrokenPipeError into
+    # the caller; the job is retried on a new worker and the death named.
+    with WorkerPool(1, episode, timeout_s=60) as pool:
+        (first,) = pool.run([Job(None, payload="a")])
+        os.kill(first.worker_pid, signal.SIGKILL)
+        time.sleep(0.5)
+        (second,) = pool.run([Job(None, payload="b")])
+        assert pool.replaced == 1
+    assert second.ok and second.attempts == 2 and second.worker_pid != first.worker_pid
+    assert "worker crashed (killed by SIGKILL)" in second.history[0]
