@@ -48,6 +48,7 @@ _UNSTABLE_WARNINGS = {
 
 
 _ROBOSUITE_IMPORT = threading.Lock()
+GL_OFF = ("disable", "disabled", "off", "false", "0")  # MUJOCO_GL values under which nothing renders
 
 
 def import_robosuite() -> None:
@@ -57,10 +58,25 @@ def import_robosuite() -> None:
     `robosuite_logs` logger, in every process that imports it: each simulator worker (spawned,
     it imports everything again) printed those three lines. Here the logger drops records below
     ERROR during that import only; robosuite's later warnings show as before. Every robosuite
-    import of the project comes through here first (LIBERO's envs import robosuite)."""
+    import of the project comes through here first (LIBERO's envs import robosuite).
+
+    With MUJOCO_GL set to one of `GL_OFF` (a worker that never renders: `envs.workers.NO_GL`),
+    robosuite's `macros.MUJOCO_GPU_RENDERING` is turned off first: robosuite would otherwise reset
+    MUJOCO_GL to egl and import mujoco.egl, which starts EGL at import and maps Mesa's LLVM and
+    some 40 more libraries (~59 MB resident in every evaluation worker, none of it used)."""
     with _ROBOSUITE_IMPORT:
         if "robosuite" in sys.modules:
             return
+        if os.environ.get("MUJOCO_GL", "").strip().lower() in GL_OFF and "robosuite.macros" not in sys.modules:
+            import importlib.util
+
+            spec = importlib.util.find_spec("robosuite")
+            path = os.path.join(spec.submodule_search_locations[0], "macros.py")
+            macros_spec = importlib.util.spec_from_file_location("robosuite.macros", path)
+            macros = importlib.util.module_from_spec(macros_spec)
+            macros_spec.loader.exec_module(macros)  # plain constants, no robosuite import
+            macros.MUJOCO_GPU_RENDERING = False
+            sys.modules["robosuite.macros"] = macros
         logger = logging.getLogger("robosuite_logs")
         level = logger.level
         logger.setLevel(logging.ERROR)

@@ -46,6 +46,9 @@ from envs.eaug import EAug
 
 # Environment of every worker process, set before the interpreter starts.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+# `mujoco_gl` of a pool whose jobs never render (state observations, no video): no GL library is
+# loaded in its workers (envs.libero_env.import_robosuite); a render there fails with a clear error.
+NO_GL = "disable"
 
 
 @dataclass(frozen=True)
@@ -283,23 +286,36 @@ class WorkerPool:
         self.replaced = 0  # workers replaced after a crash or hang
 
     def units(self, jobs: Sequence[Job]) -> list[tuple[Job, ...]]:
-        """What the workers are sent: each job alone, or (`batch` > 1) consecutive jobs of one env
-        and one `batch_key` together, up to `batch` of them, in the order of their first job."""
+        """What the workers are sent: each job alone, or (`batch` > 1) the jobs of one env and one
+        `batch_key` in list order, cut into ceil(n / batch) batches of near-equal size (10 jobs at
+        batch 8: 5 + 5, not 8 + 2), in the order of their first job."""
         if self.batch == 1:
             return [(job,) for job in jobs]
-        units: list[list[Job]] = []
-        open_units: dict[tuple, list[Job]] = {}
+        keyed: dict[tuple, list[Job]] = {}
+        order: list = []  # a job alone, or a key whose batches go here
         for job in jobs:
             if job.batch_key is None or job.env_key is None:
-                units.append([job])
+                order.append(job)
                 continue
             key = (job.env_key, job.batch_key)
-            unit = open_units.get(key)
-            if unit is None or len(unit) >= self.batch:
-                unit = open_units[key] = []
-                units.append(unit)
-            unit.append(job)
-        return [tuple(u) for u in units]
+            if key not in keyed:
+                keyed[key] = []
+                order.append(key)
+            keyed[key].append(job)
+        units: list[tuple[Job, ...]] = []
+        for item in order:
+            if isinstance(item, Job):
+                units.append((item,))
+                continue
+            group = keyed[item]
+            n = -(-len(group) // self.batch)  # batches
+            size, extra = divmod(len(group), n)
+            start = 0
+            for i in range(n):
+                end = start + size + (i < extra)
+                units.append(tuple(group[start:end]))
+                start = end
+        return units
 
     def map(self, jobs: Iterable[Job], progress: Callable[[int, int, Result], None] | None = None) -> Iterator[Result]:
         """Run `jobs`, yielding results in completion order (a batch's together); `progress(done,

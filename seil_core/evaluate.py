@@ -121,7 +121,8 @@ def evaluate(
     rows: dict[tuple, dict] = {}
     t0 = time.perf_counter()
     with ExitStack() as stack:
-        runner = pool_for(pool, workers, stack, env_batch)
+        renders = any(job.textures for job in jobs)  # rgb observations or a video
+        runner = pool_for(pool, workers, stack, env_batch, renders=renders)
         for done, result in enumerate(runner.map(jobs), 1):
             task_index, j = result.job_id
             outcome = outcome_of(result, res.spec.source, by_index[task_index], j)

@@ -280,6 +280,9 @@ class TemporalAggregator:
 
     def __init__(self, chunk: int, k: float):
         self.chunk, self.k = chunk, k
+        # the weights of 1..chunk live predictions, and their sums (computed once, not per step)
+        self._w = [np.exp(-k * np.arange(n))[:, None] for n in range(chunk + 1)]
+        self._wsum = [w.sum() for w in self._w]
         self.reset()
 
     def reset(self) -> None:
@@ -290,9 +293,9 @@ class TemporalAggregator:
         """Record the chunk predicted now (chunk, action_dim) and return this step's action."""
         self._chunks.append((self.t, np.asarray(chunk, dtype=np.float64)))
         rows = [c[self.t - t0] for t0, c in self._chunks]  # oldest first; maxlen drops expired chunks
-        w = np.exp(-self.k * np.arange(len(rows)))
+        n = len(rows)
         self.t += 1
-        return (w[:, None] * np.stack(rows)).sum(0) / w.sum()
+        return (self._w[n] * np.stack(rows)).sum(0) / self._wsum[n]
 
 
 class EpisodeState:
@@ -429,10 +432,9 @@ class PolicyRunner:
         for i, st in enumerate(states):
             by_length.setdefault(len(st.history), []).append(i)
         for rows in by_length.values():
+            # (len(rows), history, ...) per key, in one call (np.array of the frames' arrays)
             batch = {
-                k: torch.from_numpy(np.stack([np.stack([f[k] for f in states[i].history]) for i in rows])).to(
-                    self.device
-                )
+                k: torch.from_numpy(np.array([[f[k] for f in states[i].history] for i in rows])).to(self.device)
                 for k in self.config.obs_keys
             }
             task = torch.tensor([states[i].task for i in rows], device=self.device)

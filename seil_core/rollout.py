@@ -33,16 +33,15 @@ from typing import Any
 import numpy as np
 
 from envs.eaug import EAug
-from envs.workers import Job, Result, WorkerPool
+from envs.workers import NO_GL, Job, Result, WorkerPool
 from seil_core.actors import EXPERT, ActorSpec, PolicyError, ResolvedPolicy, actor_for, resolve_policy
 from seil_core.demos import episode_data
-from seil_core.store import atomic_output
 
 _ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never share E_aug offsets
 # Episodes a worker steps side by side, one forward pass of the policy over them (`policy_episodes`;
 # bench/simulator.py measures the policy's share of a step by batch size). Results depend on it at
 # float precision, so it is part of every run's settings; 1 is one episode at a time.
-ENV_BATCH = 8
+ENV_BATCH = 16
 _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
 
 
@@ -228,6 +227,8 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: int = 20) -
     """An H.264 MP4 of (H, W, 3) uint8 frames, written beside `path` and moved into place."""
     import imageio.v2 as imageio
 
+    from seil_core.store import atomic_output  # here: a worker that writes no video never imports the store
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with (
@@ -347,10 +348,13 @@ def check_run_args(suite: str, *, episodes: int, seed: int, horizon: int | None,
         raise ValueError(f"horizon must be 1..{HORIZON[suite]} (the suite's) steps, got {horizon}")
 
 
-def pool_for(pool: WorkerPool | None, workers: int, stack: ExitStack, env_batch: int | None = None) -> WorkerPool:
+def pool_for(
+    pool: WorkerPool | None, workers: int, stack: ExitStack, env_batch: int | None = None, *, renders: bool = True
+) -> WorkerPool:
     """The caller's pool (its episode function must be policy_episode; `env_batch`, when given, its
     batch), or a new one closed with `stack`, whose workers step `env_batch` (None: `ENV_BATCH`)
-    episodes side by side. The pool's `batch` is what the run records."""
+    episodes side by side and, when none of the jobs `renders`, load no GL library (`NO_GL`). The
+    pool's `batch` is what the run records."""
     if env_batch is not None:
         check_env_batch(env_batch)
     if pool is not None:
@@ -363,7 +367,8 @@ def pool_for(pool: WorkerPool | None, workers: int, stack: ExitStack, env_batch:
         return pool
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an int >= 1, got {workers!r}")
-    return stack.enter_context(policy_pool(workers, ENV_BATCH if env_batch is None else env_batch))
+    gl = {} if renders else {"mujoco_gl": NO_GL}
+    return stack.enter_context(policy_pool(workers, ENV_BATCH if env_batch is None else env_batch, **gl))
 
 
 def policy_pool(workers: int, env_batch: int = ENV_BATCH, **kwargs) -> WorkerPool:

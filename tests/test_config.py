@@ -301,3 +301,12 @@ def test_old_configs_load_with_the_new_fields_at_their_defaults(tmp_path):
     assert cfg.policy.overrides() == {"ema_decay": 0.999}
     assert (cfg.rollout.mix, cfg.rollout.eaug_first_round) == ("same", True)
     assert (cfg.selector.holdout_per_task, cfg.selector.pretrained_path) == (0, None)
+
+
+def test_env_batch_default_is_the_rollout_layers():
+    from seil_core.config import RunConfig
+    from seil_core.rollout import ENV_BATCH
+
+    assert RunConfig().env_batch == ENV_BATCH
+    with pytest.raises(ValueError, match="env_batch"):
+        RunConfig(env_batch=0)

@@ -38,3 +38,33 @@ def test_release_build_memory_and_one_env_per_worker_by_default():
 
     release_build_memory()  # no env built: nothing to free, no error
     assert inspect.signature(WorkerPool.__init__).parameters["max_envs_per_worker"].default == 1
+
+
+def gl_libraries(env, job):
+    """Worker episode: a few steps, then which GL libraries and modules this process holds."""
+    env.reset(0)
+    for _ in range(3):
+        env.step(np.zeros(7))
+    import sys
+
+    with open("/proc/self/maps") as f:
+        maps = f.read()
+    libs = sorted({name for name in ("libEGL", "libLLVM", "libGLX", "swrast_dri") if name in maps})
+    return libs, "mujoco.egl" in sys.modules, "OpenGL" in sys.modules, env.get_state()
+
+
+@pytest.mark.slow
+def test_a_pool_that_never_renders_loads_no_gl_and_simulates_the_same():
+    """NO_GL (what seil_core.evaluate gives a pool whose episodes never render): the worker maps no
+    EGL / Mesa library and imports no GL module, and simulates bit for bit as a worker with EGL."""
+    from envs.workers import NO_GL, Job
+
+    out = {}
+    for gl in ("egl", NO_GL):
+        with WorkerPool(1, gl_libraries, mujoco_gl=gl, timeout_s=300) as pool:
+            (r,) = pool.run([Job("libero_object", 0, textures=False)])
+        assert r.ok, r.error
+        out[gl] = r.value
+    assert out[NO_GL][:3] == ([], False, False)
+    assert "libEGL" in out["egl"][0] and out["egl"][1]  # what the switch removes
+    np.testing.assert_array_equal(out[NO_GL][3], out["egl"][3])

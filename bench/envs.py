@@ -2,8 +2,8 @@
 exact) on every suite, then (on the first suite) reset cost, rendering and 1 vs 2 worker
 processes, all measured in one run.
 
-    python bench/simulator.py [--suites libero_object libero_spatial ...] [--task 0] [--steps 300]
-                              [--out bench.json]
+    python bench/envs.py [--suites libero_object libero_spatial ...] [--task 0] [--steps 300]
+                         [--env-batch 8] [--out bench/out/envs.json]
 
 Ratios are against the raw simulator: env steps/s divided by (mj_step/s / substeps), substeps
 being the MuJoCo steps per 20 Hz control step (25 at LIBERO's 2 ms timestep). 1.0 would mean the
@@ -12,14 +12,18 @@ observations and rendering.
 
 Per suite (JSON `sim_modes[suite]`, the README's table): the limit, `state` steps/s in each sim
 mode and their ratios; 1 and 2 worker processes (fast, random actions, episodes incl. resets);
-`worker_rss_mb`, the resident memory of a worker that has run an evaluation-style episode
-(policy loaded, no rendering, the scene built without textures); and `breakdown_ms_per_step`,
-where a fast `state` step with a policy in the loop spends its time: physics (`mj_step1`,
-`mj_step2`), controller (robosuite's `set_goal`, the Jacobian and mass matrix, the OSC kernel),
-observables (the observation dict), predicates (LIBERO's success check and `_post_process`),
-policy (`PolicyRunner.act`), other (the env's bookkeeping, the Python loop), each timed by
-wrapping the call (which costs some time itself: the instrumented and plain totals are both
-given). Two ceilings beside them: `physics_procs_speedup`, the total raw `mj_step`/s of 2
+`worker_rss_mb`, the resident memory of a worker that has run evaluation-style episodes (policy
+loaded, no rendering, the scenes built without textures, `--env-batch` of them side by side as an
+evaluation runs them); and `breakdown_ms_per_step`, where a fast `state` step with a policy in
+the loop spends its time, with `--env-batch` envs stepped side by side as a worker steps them
+(`seil_core.rollout.policy_episodes`; `..._batch1`: one env, one episode at a time): physics
+(`mj_step1`, `mj_step2`), controller (robosuite's `set_goal`, the Jacobian and mass matrix, the
+OSC kernel), observables (the observation dict), predicates (LIBERO's success check and
+`_post_process`), policy (`PolicyRunner.observe` + `actions`, its one forward pass shared by the
+episodes), other (the env's bookkeeping, the Python loop), each timed by wrapping the call (which
+costs some time itself: the instrumented and plain totals are both given). `policy_share` is the
+policy's part of a step: how far a policy in the loop lowers the bare env's rate. Two ceilings
+beside them: `physics_procs_speedup`, the total raw `mj_step`/s of 2
 processes stepping the scene at the same time over 1 process's (what the cores give physics
 alone: the most the worker pool's 2 / 1 can reach on this machine), and
 `policy_forward_ms_per_obs`, the policy's forward pass per observation at batch sizes 1-8 (what a
@@ -40,6 +44,8 @@ from pathlib import Path  # noqa: E402
 
 import _setup  # noqa: F401  (first: the repository on sys.path, one thread per process)
 import numpy as np  # noqa: E402
+
+from seil_core.rollout import ENV_BATCH  # noqa: E402
 
 
 def random_actions(n: int, seed: int) -> np.ndarray:
@@ -163,7 +169,7 @@ def physics_procs_steps_per_s(suite: str, task: int, n_procs: int, seconds: floa
     return float(sum(rates))
 
 
-def policy_forward_ms(runner, obs: dict, task: int, sizes=(1, 2, 4, 8), reps: int = 100) -> dict:
+def policy_forward_ms(runner, obs: dict, task: int, sizes=(1, 2, 4, 8, 16), reps: int = 100) -> dict:
     """ms per observation of the policy's (traced) forward pass at each batch size: what one
     forward pass over several episodes' observations (a worker stepping several envs) would cost
     per step, against today's one pass per env step."""
@@ -173,7 +179,7 @@ def policy_forward_ms(runner, obs: dict, task: int, sizes=(1, 2, 4, 8), reps: in
     runner.predict_chunk(obs)  # one frame of history, normalised as act() does
     one = {k: torch.from_numpy(np.stack([f[k] for f in runner._history]))[None] for k in runner.config.obs_keys}
     out = {}
-    with torch.no_grad():
+    with torch.inference_mode():  # as policy_episodes runs it
         for b in sizes:
             batch = {k: v.expand(b, *v.shape[1:]).contiguous() for k, v in one.items()}
             tasks = torch.full((b,), runner._task, dtype=torch.long)
@@ -189,9 +195,12 @@ def policy_forward_ms(runner, obs: dict, task: int, sizes=(1, 2, 4, 8), reps: in
 COMPONENTS = ("physics", "controller", "observables", "predicates", "policy")
 
 
-def step_breakdown(env, runner, task: int, steps: int) -> dict:
-    """ms per fast `state` step (policy in the loop) by component; see the module docstring."""
+def step_breakdown(envs: list, runner, task: int, steps: int) -> dict:
+    """ms per fast `state` step (policy in the loop) by component, `len(envs)` envs stepped side by
+    side (one forward pass over their episodes per step, as a worker does); see the module
+    docstring. `steps` counts episode steps over all envs."""
     import mujoco
+    import torch
     from robosuite.controllers.osc import OperationalSpaceController
 
     import envs.fast_sim as fast_sim
@@ -215,90 +224,113 @@ def step_breakdown(env, runner, task: int, steps: int) -> dict:
         (mujoco, "mj_fullM", "controller"),
         (fast_sim, "_substep", "controller"),
         (OperationalSpaceController, "set_goal", "controller"),
-        (env, "_obs", "observables"),
-        (env, "success", "predicates"),
-        (env.raw, "_post_process", "predicates"),
     ]
+    for env in envs:
+        patches += [(env, "_obs", "observables"), (env, "success", "predicates")]
+        patches += [(env.raw, "_post_process", "predicates")]
     saved = [(owner, name, owner.__dict__.get(name)) for owner, name, _ in patches]
     for owner, name, part in patches:
         setattr(owner, name, timed(getattr(owner, name), part))
     total, done_steps = 0.0, 0
     try:
+        with torch.inference_mode():  # as policy_episodes runs the policy
 
-        def restart():
-            before = dict(spent)  # what a reset spends is not a step's
-            runner.reset(task)
-            obs = env.reset(1)
-            spent.update(before)
-            return obs
+            def restart(i):
+                before = dict(spent)  # what a reset spends is not a step's
+                states[i], obs[i] = runner.start(task), envs[i].reset(i + 1)
+                spent.update(before)
 
-        obs = restart()
-        while done_steps < steps:
-            t0 = time.perf_counter()
-            action = runner.act(obs)
-            t1 = time.perf_counter()
-            obs, done, _ = env.step(action)
-            total += time.perf_counter() - t0
-            spent["policy"] += t1 - t0
-            done_steps += 1
-            if done:
-                obs = restart()
+            states, obs = [None] * len(envs), [None] * len(envs)
+            for i in range(len(envs)):
+                restart(i)
+            while done_steps < steps:
+                t0 = time.perf_counter()
+                for st, o in zip(states, obs):
+                    runner.observe(st, o)
+                actions = runner.actions(states)
+                t1 = time.perf_counter()
+                spent["policy"] += t1 - t0
+                ended = []
+                for i, (env, action) in enumerate(zip(envs, actions)):
+                    obs[i], done, _ = env.step(action)
+                    ended += [i] if done else []
+                total += time.perf_counter() - t0
+                done_steps += len(envs)
+                for i in ended:
+                    t2 = time.perf_counter()
+                    restart(i)
+                    total -= time.perf_counter() - t2
     finally:
         for owner, name, original in saved:
             if original is None:
                 delattr(owner, name)  # an instance attribute we added: the class's method again
             else:
                 setattr(owner, name, original)
-    out = {part: 1000 * t / steps for part, t in spent.items()}
-    out["other"] = 1000 * total / steps - sum(out.values())
-    out["total"] = 1000 * total / steps
+    out = {part: 1000 * t / done_steps for part, t in spent.items()}
+    out["other"] = 1000 * total / done_steps - sum(out.values())
+    out["total"] = 1000 * total / done_steps
     return out
 
 
-def policy_steps_per_s(env, runner, task: int, steps: int) -> float:
-    """Uninstrumented fast `state` steps/s with the policy choosing every action."""
-    runner.reset(task)
-    obs = env.reset(1)
-    elapsed = 0.0
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        obs, done, _ = env.step(runner.act(obs))
-        elapsed += time.perf_counter() - t0
-        if done:
-            runner.reset(task)
-            obs = env.reset(1)
-    return steps / elapsed
+def policy_steps_per_s(envs: list, runner, task: int, steps: int) -> float:
+    """Uninstrumented fast `state` episode steps/s with the policy choosing every action, `len(envs)`
+    envs side by side (resets not counted)."""
+    import torch
+
+    states = [runner.start(task) for _ in envs]
+    obs = [env.reset(i + 1) for i, env in enumerate(envs)]
+    elapsed, done_steps = 0.0, 0
+    with torch.inference_mode():
+        while done_steps < steps:
+            t0 = time.perf_counter()
+            for st, o in zip(states, obs):
+                runner.observe(st, o)
+            ended = []
+            for i, (env, action) in enumerate(zip(envs, runner.actions(states))):
+                obs[i], done, _ = env.step(action)
+                ended += [i] if done else []
+            elapsed += time.perf_counter() - t0
+            done_steps += len(envs)
+            for i in ended:
+                states[i], obs[i] = runner.start(task), envs[i].reset(i + 1)
+    return done_steps / elapsed
 
 
-def worker_memory_mb(suite: str, task: int, ckpt: str) -> dict:
-    """The memory of a pool worker after an evaluation-style episode: policy loaded, no rendering,
-    the scene built without textures (seil_core.evaluate's jobs in `state` mode). VmRSS counts the
+def worker_memory_mb(suite: str, task: int, ckpt: str, env_batch: int = 1) -> dict:
+    """The memory of a pool worker after evaluation-style episodes: policy loaded, no rendering,
+    the scenes built without textures (seil_core.evaluate's jobs in `state` mode), `env_batch` of
+    them side by side (their envs sharing one compiled scene). VmRSS counts the
     shared libraries' resident pages in full in every worker; USS is what the worker alone holds
     (what each more worker adds), Pss its fair share of the shared pages; `libraries`: the resident
     MB of some telling shared libraries (bench/memory.py)."""
     from memory import mapped_libraries, read_memory
 
-    from envs.workers import Job, WorkerPool
+    from envs.workers import NO_GL, Job
     from seil_core.actors import resolve_policy
-    from seil_core.rollout import EpisodeSpec, policy_episode
+    from seil_core.rollout import EpisodeSpec, batch_key, policy_pool
 
     res = resolve_policy(ckpt, suite)
     spec = EpisodeSpec(res.spec, horizon=50, record=False)
-    with WorkerPool(1, policy_episode, timeout_s=600) as pool:
-        [r] = pool.run([Job(suite, task, init_state=0, payload=spec, textures=False)])
-        assert r.ok, r.error
+    with policy_pool(1, env_batch, timeout_s=600, mujoco_gl=NO_GL) as pool:  # as seil_core.evaluate's pools
+        jobs = [
+            Job(suite, task, init_state=i, payload=spec, textures=False, batch_key=batch_key(res.spec))
+            for i in range(env_batch)
+        ]
+        results = pool.run(jobs)
+        assert all(r.ok for r in results), [r.error for r in results]
+        r = results[0]
         m = read_memory(r.worker_pid)
         keys = ("VmRSS", "RssAnon", "RssFile", "USS", "Pss", "VmHWM")
         libraries = mapped_libraries(r.worker_pid, ("libtorch", "llvmlite", "libLLVM", "cv2", "libEGL", "dri"))
         return {k: round(m[k], 1) for k in keys} | {"libraries": libraries}
 
 
-def worker_rss_mb(suite: str, task: int, ckpt: str) -> float:
-    """VmRSS of a pool worker after an evaluation-style episode (`worker_memory_mb`)."""
-    return worker_memory_mb(suite, task, ckpt)["VmRSS"]
+def worker_rss_mb(suite: str, task: int, ckpt: str, env_batch: int = 1) -> float:
+    """VmRSS of a pool worker after evaluation-style episodes (`worker_memory_mb`)."""
+    return worker_memory_mb(suite, task, ckpt, env_batch)["VmRSS"]
 
 
-def memory_only(suites: list[str], task: int, out: str | None) -> dict:
+def memory_only(suites: list[str], task: int, out: str | None, env_batch: int = 1) -> dict:
     """`--memory-only`: each suite's `worker_memory_mb`, nothing timed (so a busy machine gives the
     same figures), and the memory one worker per core would take on a 16-core machine: 16 x USS +
     the shared libraries' pages once (RssFile: an upper bound of what the workers share)."""
@@ -306,7 +338,8 @@ def memory_only(suites: list[str], task: int, out: str | None) -> dict:
     per_suite = {}
     for suite in suites:
         ckpt, _ = suite_policy(suite, task, workdir)
-        m = worker_memory_mb(suite, task, ckpt)
+        m = worker_memory_mb(suite, task, ckpt, env_batch)
+        m["env_batch"] = env_batch
         m["workers_16_mb"] = round(16 * m["USS"] + m["RssFile"], 1)
         per_suite[suite] = m
         print(
@@ -347,12 +380,18 @@ def main(argv=None) -> dict:
     ap.add_argument("--physics-s", type=float, default=5.0, help="seconds of mj_step per process, 1 vs 2")
     ap.add_argument("--out", help="also write the figures as JSON here")
     ap.add_argument(
+        "--env-batch",
+        type=int,
+        default=ENV_BATCH,
+        help="episodes a worker steps side by side for the policy and memory rows (default: the runs' %(default)s)",
+    )
+    ap.add_argument(
         "--memory-only", action="store_true", help="only each suite's worker memory (VmRSS, USS, PSS; nothing timed)"
     )
     args = ap.parse_args(argv)
     args.suite = args.suites[0]
     if args.memory_only:
-        return memory_only(args.suites, args.task, args.out)
+        return memory_only(args.suites, args.task, args.out, args.env_batch)
 
     rows = []  # (what, value, unit, is_rate, raw mj_step/s around it)
     per_suite = {}
@@ -387,12 +426,17 @@ def main(argv=None) -> dict:
         envs["exact"].close()
         ckpt, runner = suite_policy(suite, args.task, workdir)
         row = per_suite[suite]
-        row["breakdown_ms_per_step"] = step_breakdown(env, runner, args.task, args.steps)
-        row["policy_steps_per_s"] = policy_steps_per_s(env, runner, args.task, args.steps)
-        row["policy_share"] = row["breakdown_ms_per_step"]["policy"] / row["breakdown_ms_per_step"]["total"]
+        row["env_batch"] = args.env_batch
+        side = [env] + [make(suite, args.task, like=env) for _ in range(args.env_batch - 1)]
+        for label, group in (("_batch1", [env]), ("", side)):
+            steps = args.steps * max(1, len(group) // 2)  # a batch: more steps, the same number of passes or more
+            b = row[f"breakdown_ms_per_step{label}"] = step_breakdown(group, runner, args.task, steps)
+            row[f"policy_steps_per_s{label}"] = policy_steps_per_s(group, runner, args.task, steps)
+            row[f"policy_share{label}"] = b["policy"] / b["total"]
+            print(f"  {suite}: {len(group)} env(s) side by side, breakdown {b}", flush=True)
         row["policy_forward_ms_per_obs"] = policy_forward_ms(runner, env.reset(1), args.task)
-        print(f"  {suite}: breakdown {row['breakdown_ms_per_step']}", flush=True)
-        env.close()
+        for e in reversed(side):
+            e.close()
         for n in (1, 2):
             row[f"workers_{n}_steps_per_s"] = workers_steps_per_s(
                 suite, args.task, n, args.episodes, args.length, "fast"
@@ -402,7 +446,7 @@ def main(argv=None) -> dict:
             row[f"physics_procs_{n}_mj_steps_per_s"] = physics_procs_steps_per_s(suite, args.task, n, args.physics_s)
         row["physics_procs_speedup"] = row["physics_procs_2_mj_steps_per_s"] / row["physics_procs_1_mj_steps_per_s"]
         row["workers_speedup_of_ceiling"] = row["workers_speedup"] / row["physics_procs_speedup"]
-        row["worker_memory_mb"] = worker_memory_mb(suite, args.task, ckpt)
+        row["worker_memory_mb"] = worker_memory_mb(suite, args.task, ckpt, args.env_batch)
         row["worker_rss_mb"] = row["worker_memory_mb"]["VmRSS"]
         # the issue's names for the same figures
         row["physics_limit_steps_per_s"] = limit
@@ -528,9 +572,11 @@ def main(argv=None) -> dict:
     print("| suite | " + " | ".join(parts) + " | total (instrumented) | total (plain) |")
     print("|---|" + "---|" * (len(parts) + 2))
     for suite, r in per_suite.items():
-        b = r["breakdown_ms_per_step"]
-        cells = " | ".join(f"{b[p]:.2f} ({100 * b[p] / b['total']:.0f}%)" for p in parts)
-        print(f"| {suite} | {cells} | {b['total']:.2f} | {1000 / r['policy_steps_per_s']:.2f} |")
+        for label, envs_side in (("_batch1", 1), ("", r["env_batch"])):
+            b = r[f"breakdown_ms_per_step{label}"]
+            cells = " | ".join(f"{b[p]:.2f} ({100 * b[p] / b['total']:.0f}%)" for p in parts)
+            plain = 1000 / r[f"policy_steps_per_s{label}"]
+            print(f"| {suite}, {envs_side} side by side | {cells} | {b['total']:.2f} | {plain:.2f} |")
     print()
     print("| measurement | value | unit | raw mj_step/s around it | ratio to raw sim |")
     print("|---|---|---|---|---|")
