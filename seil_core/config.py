@@ -381,7 +381,7 @@ class RunConfig(pydantic.BaseModel):
     seed: int = pydantic.Field(0, description="Seed of everything random in the run.")
     workers: int = pydantic.Field(2, ge=1, le=64, description="Simulator worker processes per rollout/eval stage.")
     env_batch: int = pydantic.Field(
-        16,
+        8,
         ge=1,
         le=64,
         description="Episodes each worker steps side by side in rollouts and evaluations, the policy choosing "

@@ -280,22 +280,37 @@ class TemporalAggregator:
 
     def __init__(self, chunk: int, k: float):
         self.chunk, self.k = chunk, k
-        # the weights of 1..chunk live predictions, and their sums (computed once, not per step)
+        # the weights of 1..chunk live predictions and their sums, computed once
         self._w = [np.exp(-k * np.arange(n))[:, None] for n in range(chunk + 1)]
         self._wsum = [w.sum() for w in self._w]
         self.reset()
 
     def reset(self) -> None:
         self.t = 0
-        self._chunks: deque[tuple[int, np.ndarray]] = deque(maxlen=self.chunk)
+        self._buf: np.ndarray | None = None  # (chunk, chunk, action_dim): the chunk predicted at t' in slot t' % chunk
+
+    def _rows(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        # (slot, offset) of every live prediction for step t, oldest first: t' = max(0, t - chunk + 1) .. t
+        key = t if t < self.chunk else self.chunk + t % self.chunk
+        cached = _AGG_INDEX.get((self.chunk, key))
+        if cached is None:
+            t0 = np.arange(max(0, t - self.chunk + 1), t + 1)
+            cached = _AGG_INDEX[(self.chunk, key)] = (t0 % self.chunk, t - t0)
+        return cached
 
     def step(self, chunk: np.ndarray) -> np.ndarray:
         """Record the chunk predicted now (chunk, action_dim) and return this step's action."""
-        self._chunks.append((self.t, np.asarray(chunk, dtype=np.float64)))
-        rows = [c[self.t - t0] for t0, c in self._chunks]  # oldest first; maxlen drops expired chunks
+        if self._buf is None:
+            self._buf = np.empty((self.chunk, *np.shape(chunk)), np.float64)
+        self._buf[self.t % self.chunk] = chunk
+        slots, offsets = self._rows(self.t)
+        rows = self._buf[slots, offsets]  # (n, action_dim), oldest prediction first
         n = len(rows)
         self.t += 1
-        return (self._w[n] * np.stack(rows)).sum(0) / self._wsum[n]
+        return (self._w[n] * rows).sum(0) / self._wsum[n]
+
+
+_AGG_INDEX: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
 
 class EpisodeState:

@@ -41,7 +41,7 @@ _ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never sh
 # Episodes a worker steps side by side, one forward pass of the policy over them (`policy_episodes`;
 # bench/simulator.py measures the policy's share of a step by batch size). Results depend on it at
 # float precision, so it is part of every run's settings; 1 is one episode at a time.
-ENV_BATCH = 16
+ENV_BATCH = 8
 _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
 
 
