@@ -296,6 +296,30 @@ def policy_steps_per_s(envs: list, runner, task: int, steps: int) -> float:
     return done_steps / elapsed
 
 
+def policy_rows(env, side: list, runner, task: int, steps: int, rounds: int) -> dict:
+    """The policy-in-the-loop figures, one env (`..._batch1`) and `side` envs side by side: `rounds`
+    rounds alternating the two (a shared machine's speed changes hit both alike), each component the
+    median over the rounds; `policy_share` = policy / total of the medians."""
+    runs: dict[str, list] = {"_batch1": [], "": []}
+    rates: dict[str, list] = {"_batch1": [], "": []}
+    for group in ([env], side):  # warm-up, not measured: traces the forward pass at each batch size
+        policy_steps_per_s(group, runner, task, steps * max(1, len(group) // 2))
+    for _ in range(rounds):
+        for label, group in (("_batch1", [env]), ("", side)):
+            n = steps * max(1, len(group) // 2)  # a batch: more episode steps, as many passes or more
+            runs[label].append(step_breakdown(group, runner, task, n))
+            rates[label].append(policy_steps_per_s(group, runner, task, n))
+    row = {}
+    for label in runs:
+        b = {k: float(np.median([r[k] for r in runs[label]])) for k in runs[label][0]}
+        row[f"breakdown_ms_per_step{label}"] = b
+        row[f"policy_steps_per_s{label}"] = float(np.median(rates[label]))
+        row[f"policy_share{label}"] = b["policy"] / b["total"]
+        row[f"policy_share{label}_rounds"] = [r["policy"] / r["total"] for r in runs[label]]
+        print(f"  {len(side) if label == '' else 1} env(s) side by side: median breakdown {b}", flush=True)
+    return row
+
+
 def worker_memory_mb(suite: str, task: int, ckpt: str, env_batch: int = 1) -> dict:
     """The memory of a pool worker after evaluation-style episodes: policy loaded, no rendering,
     the scenes built without textures (seil_core.evaluate's jobs in `state` mode), `env_batch` of
@@ -355,6 +379,38 @@ def memory_only(suites: list[str], task: int, out: str | None, env_batch: int = 
     return result
 
 
+def policy_only(args) -> dict:
+    """`--policy-only`: per suite, `policy_rows` and the forward pass by batch size."""
+    from envs.libero_env import make
+
+    workdir = tempfile.mkdtemp(prefix="seil-bench-policy-")
+    per_suite = {}
+    for suite in args.suites:
+        env = make(suite, args.task, textures=False)
+        side = [env] + [make(suite, args.task, textures=False, like=env) for _ in range(args.env_batch - 1)]
+        _, runner = suite_policy(suite, args.task, workdir)
+        print(f"{suite}:", flush=True)
+        row = per_suite[suite] = {"env_batch": args.env_batch}
+        row.update(policy_rows(env, side, runner, args.task, args.steps, args.rounds))
+        row["policy_forward_ms_per_obs"] = policy_forward_ms(runner, env.reset(1), args.task)
+        for e in reversed(side):
+            e.close()
+    parts = (*COMPONENTS, "other")
+    print("\n| suite, envs side by side | " + " | ".join(parts) + " | total | policy share (rounds) |")
+    print("|---|" + "---|" * (len(parts) + 2))
+    for suite, r in per_suite.items():
+        for label, n in (("_batch1", 1), ("", r["env_batch"])):
+            b = r[f"breakdown_ms_per_step{label}"]
+            rounds = ", ".join(f"{100 * x:.1f}" for x in r[f"policy_share{label}_rounds"])
+            cells = " | ".join(f"{b[p]:.2f}" for p in parts)
+            print(f"| {suite}, {n} | {cells} | {b['total']:.2f} | {100 * r[f'policy_share{label}']:.1f}% ({rounds}) |")
+    result = {"policy": per_suite, "task": args.task, "steps": args.steps, "rounds": args.rounds}
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=1))
+    return result
+
+
 def suite_policy(suite: str, task: int, workdir: str):
     from memory import make_checkpoint
 
@@ -379,6 +435,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--length", type=int, default=100, help="steps per worker episode")
     ap.add_argument("--physics-s", type=float, default=5.0, help="seconds of mj_step per process, 1 vs 2")
     ap.add_argument("--out", help="also write the figures as JSON here")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of the policy-in-the-loop rows (medians)")
+    ap.add_argument(
+        "--policy-only",
+        action="store_true",
+        help="only each suite's policy-in-the-loop rows (1 env and --env-batch side by side) and forward pass",
+    )
     ap.add_argument(
         "--env-batch",
         type=int,
@@ -392,6 +454,8 @@ def main(argv=None) -> dict:
     args.suite = args.suites[0]
     if args.memory_only:
         return memory_only(args.suites, args.task, args.out, args.env_batch)
+    if args.policy_only:
+        return policy_only(args)
 
     rows = []  # (what, value, unit, is_rate, raw mj_step/s around it)
     per_suite = {}
@@ -428,12 +492,7 @@ def main(argv=None) -> dict:
         row = per_suite[suite]
         row["env_batch"] = args.env_batch
         side = [env] + [make(suite, args.task, like=env) for _ in range(args.env_batch - 1)]
-        for label, group in (("_batch1", [env]), ("", side)):
-            steps = args.steps * max(1, len(group) // 2)  # a batch: more steps, the same number of passes or more
-            b = row[f"breakdown_ms_per_step{label}"] = step_breakdown(group, runner, args.task, steps)
-            row[f"policy_steps_per_s{label}"] = policy_steps_per_s(group, runner, args.task, steps)
-            row[f"policy_share{label}"] = b["policy"] / b["total"]
-            print(f"  {suite}: {len(group)} env(s) side by side, breakdown {b}", flush=True)
+        row.update(policy_rows(env, side, runner, args.task, args.steps, args.rounds))
         row["policy_forward_ms_per_obs"] = policy_forward_ms(runner, env.reset(1), args.task)
         for e in reversed(side):
             e.close()

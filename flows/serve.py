@@ -37,8 +37,10 @@ def eval_flow(
     eaug_magnitude: float = 0.0,
     workers: int = 2,
     out: str | None = None,
+    env_batch: int = 8,
 ) -> dict:
-    """Success rate of a checkpoint on a suite's official initial states (optionally E_aug-perturbed)."""
+    """Success rate of a checkpoint on a suite's official initial states (optionally E_aug-perturbed);
+    `env_batch` episodes per worker stepped side by side (seil_core.rollout.ENV_BATCH)."""
     from envs.eaug import EAug
     from seil_core.evaluate import evaluate, write_results
 
@@ -50,6 +52,7 @@ def eval_flow(
         episodes=episodes,
         eaug=EAug(magnitude=eaug_magnitude) if eaug_magnitude > 0 else None,
         workers=workers,
+        env_batch=env_batch,
     )
     if out:
         write_results(result, out)

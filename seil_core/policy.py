@@ -298,16 +298,27 @@ class TemporalAggregator:
             cached = _AGG_INDEX[(self.chunk, key)] = (t0 % self.chunk, t - t0)
         return cached
 
-    def step(self, chunk: np.ndarray) -> np.ndarray:
-        """Record the chunk predicted now (chunk, action_dim) and return this step's action."""
+    def record(self, chunk: np.ndarray) -> None:
+        """Keep the chunk predicted now (chunk, action_dim); `combine` then gives this step's action."""
         if self._buf is None:
             self._buf = np.empty((self.chunk, *np.shape(chunk)), np.float64)
         self._buf[self.t % self.chunk] = chunk
-        slots, offsets = self._rows(self.t)
-        rows = self._buf[slots, offsets]  # (n, action_dim), oldest prediction first
-        n = len(rows)
         self.t += 1
-        return (self._w[n] * rows).sum(0) / self._wsum[n]
+
+    def step(self, chunk: np.ndarray) -> np.ndarray:
+        """Record the chunk predicted now (chunk, action_dim) and return this step's action."""
+        self.record(chunk)
+        return self.combine([self])[0]
+
+    def combine(self, aggregators: Sequence[TemporalAggregator]) -> np.ndarray:
+        """This step's action of each aggregator (every one recorded its chunk at the same step as
+        this one, with the same chunk and k), (len, action_dim): one weighted sum over all of them,
+        each row bit for bit what it alone would give."""
+        t = self.t - 1
+        slots, offsets = self._rows(t)
+        rows = np.stack([a._buf for a in aggregators])[:, slots, offsets]  # (len, n, action_dim), oldest first
+        n = rows.shape[1]
+        return (self._w[n] * rows).sum(1) / self._wsum[n]
 
 
 _AGG_INDEX: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
@@ -487,20 +498,32 @@ class PolicyRunner:
         execution mode, its gripper command snapped to -1, 0 or +1 (`snap_gripper`); each
         episode's observation of this step `observe`d first. One forward pass over the episodes
         that need a prediction (execution 'chunk': those whose queue is empty)."""
+        if not states:
+            return []
         need = [st for st in states if self.execution != "chunk" or not st.queue]
-        chunks = dict(zip(map(id, need), self.predict_chunks(need))) if need else {}
-        out = []
-        for st in states:
-            if self.execution == "aggregate":
-                action = st.aggregator.step(chunks[id(st)])
-            elif self.execution == "first":
-                action = chunks[id(st)][0].astype(np.float64)
-            else:
-                if not st.queue:
-                    st.queue.extend(chunks[id(st)].astype(np.float64))
-                action = st.queue.popleft()
-            out.append(snap_gripper(action))
-        return out
+        predicted = self.predict_chunks(need) if need else None
+        if self.execution == "aggregate":  # every episode predicted: combined by step, in one sum per step
+            actions = np.empty((len(states), self.config.action_dim), np.float64)
+            by_t: dict[int, list[int]] = {}
+            for i, (st, chunk) in enumerate(zip(states, predicted)):
+                st.aggregator.record(chunk)
+                by_t.setdefault(st.aggregator.t, []).append(i)
+            for rows in by_t.values():
+                aggs = [states[i].aggregator for i in rows]
+                actions[rows] = aggs[0].combine(aggs)
+        else:
+            chunks = dict(zip(map(id, need), predicted)) if need else {}
+            picked = []
+            for st in states:
+                if self.execution == "first":
+                    picked.append(chunks[id(st)][0].astype(np.float64))
+                else:
+                    if not st.queue:
+                        st.queue.extend(chunks[id(st)].astype(np.float64))
+                    picked.append(st.queue.popleft())
+            actions = np.stack(picked)
+        actions[:, -1] = np.round(np.clip(actions[:, -1], -1.0, 1.0))  # snap_gripper, every row at once
+        return list(actions)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The (7,) action for this step (float64, un-normalised), by the runner's execution mode,

@@ -119,7 +119,7 @@ def test_batches_are_consecutive_jobs_of_one_key_whatever_the_worker_count():
     jobs.append(Job("s", 0, payload="b", batch_key="b", job_id=8))  # another actor: its own batch
     pool = WorkerPool(1, episode, batch=3, batch_fn=batch_episode)
     units = [[j.job_id for j in u] for u in pool.units(jobs)]
-    assert units == [[0, 1, 3], [4, 6], [2, 5], [7], [8]]  # 5 jobs of task 0 at batch 3: 3 + 2, not 3 + 2 by accident
+    assert units == [[0, 1, 3], [4, 6], [2, 5], [7], [8]]  # 5 jobs of task 0 at batch 3: 3 + 2
     assert [[j.job_id for j in u] for u in WorkerPool(4, episode, batch=3, batch_fn=batch_episode).units(jobs)] == units
     assert [[j.job_id for j in u] for u in WorkerPool(1, episode).units(jobs)] == [[i] for i in range(9)]
 
