@@ -91,6 +91,14 @@ class Result:
     history: list[str] = field(default_factory=list)  # errors of earlier attempts
 
 
+@dataclass
+class JobError:
+    """What a batch_fn returns for a job of its batch that raised: that job's Result fails with this
+    text (a traceback), the others of the batch keep their values."""
+
+    error: str
+
+
 def release_build_memory() -> None:
     """Give back what building an env leaves in a process. MuJoCo keeps the model it last parsed
     from XML (its compiler's mjCModel, every decoded texture and mesh: ~250 MB for a libero_object
@@ -381,13 +389,14 @@ class WorkerPool:
                 w.unit = None
                 w.deadline = float("inf")
                 ok = status == "ok"
+                failed = [ok and isinstance(v, JobError) for v in (value if ok else [None] * len(unit))]
                 return [
                     Result(
                         job_id=job.job_id,
                         job=job,
-                        ok=ok,
-                        value=value[i] if ok else None,
-                        error="" if ok else value,
+                        ok=ok and not failed[i],
+                        value=value[i] if ok and not failed[i] else None,
+                        error=(value[i].error if failed[i] else "") if ok else value,
                         attempts=job.attempt,
                         worker_pid=w.process.pid,
                         seconds=seconds,

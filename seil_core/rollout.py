@@ -40,13 +40,13 @@ from typing import Any
 import numpy as np
 
 from envs.eaug import EAug
-from envs.workers import NO_GL, Job, Result, WorkerPool
+from envs.workers import NO_GL, Job, JobError, Result, WorkerPool
 from seil_core.actors import EXPERT, ActorSpec, PolicyError, ResolvedPolicy, actor_for, resolve_policy
 from seil_core.demos import episode_data
 
 _ROLLOUT, _EVAL = 0, 1  # seed-derivation tags: rollouts and evaluation never share E_aug offsets
 # Episodes a worker steps side by side, one forward pass of the policy over them (`policy_episodes`;
-# bench/simulator.py measures the policy's share of a step by batch size). Results depend on it at
+# bench/envs.py measures the policy's share of a step by batch size). Results depend on it at
 # float precision, so it is part of every run's settings; 1 is one episode at a time.
 ENV_BATCH = 8
 _SOURCE_CODE = {"base": 0, "ema": 1, "expert": 2}
@@ -85,6 +85,7 @@ class _Episode:
         self.success, self.reason, self.t, self.done = False, "", 0, False
         self.act_s = self.loop_s = 0.0
         self.state = None  # the policy's EpisodeState when stepped in a batch
+        self.position = 0  # its job's place in the batch
         self.reset_s = time.perf_counter() - self.t_start  # the reset, its first frame
 
     def fail(self, reason: str) -> None:
@@ -165,18 +166,26 @@ def policy_episodes(envs: Sequence, jobs: Sequence[Job]) -> list[dict]:
     forward pass (`PolicyRunner.actions`). Each episode is `policy_episode`'s, to float precision
     (a batched forward pass rounds differently); its `act_seconds` and `seconds` count its share
     of each pass. An error of one episode's observation ends that episode; an error of the pass
-    ends every live one."""
+    ends every live one (both as policy errors, recorded); an exception of one episode's env
+    (its reset or a step) fails that job alone (`envs.workers.JobError`), as it would alone."""
     spec: EpisodeSpec = jobs[0].payload
     if len({job.payload.actor for job in jobs}) != 1:
         raise ValueError("a batch's jobs must share one actor")
     if not batchable(spec.actor) or len(jobs) == 1:
         return [policy_episode(env, job) for env, job in zip(envs, jobs)]
+    import traceback
+
     runner = actor_for(spec.actor, envs[0])
     cpu0 = time.process_time()
-    episodes = []
-    for env, job in zip(envs, jobs):
-        ep = _Episode(env, job)
-        ep.state = runner.start(env.spec.name)
+    episodes: list[_Episode] = []
+    errors: dict[int, JobError] = {}  # job position -> what its env raised
+    for i, (env, job) in enumerate(zip(envs, jobs)):
+        try:
+            ep = _Episode(env, job)
+        except Exception:
+            errors[i] = JobError(traceback.format_exc())
+            continue
+        ep.state, ep.position = runner.start(env.spec.name), i
         episodes.append(ep)
     # wall seconds each episode accounts for: its reset, its steps, its share of each pass
     share = {id(ep): ep.reset_s for ep in episodes}
@@ -201,15 +210,22 @@ def policy_episodes(envs: Sequence, jobs: Sequence[Job]) -> list[dict]:
             for ep, action in zip(ready, actions):
                 ep.act_s += per_episode
                 t1 = time.perf_counter()
-                ep.step(action)
+                try:
+                    ep.step(action)
+                except Exception:
+                    errors[ep.position] = JobError(traceback.format_exc())
+                    ep.done = True
                 share[id(ep)] += per_episode + time.perf_counter() - t1
             live = [ep for ep in live if not ep.done]
     cpu = time.process_time() - cpu0
     total = sum(share.values()) or 1.0
-    out = []
+    out: list = [None] * len(jobs)
     for ep in episodes:
-        ep.loop_s = share[id(ep)] - ep.reset_s
-        out.append(ep.result(seconds=share[id(ep)], cpu_seconds=cpu * share[id(ep)] / total))
+        if ep.position not in errors:
+            ep.loop_s = share[id(ep)] - ep.reset_s
+            out[ep.position] = ep.result(seconds=share[id(ep)], cpu_seconds=cpu * share[id(ep)] / total)
+    for i, error in errors.items():
+        out[i] = error
     return out
 
 

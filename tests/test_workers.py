@@ -107,10 +107,17 @@ def test_env_built_once_per_worker_and_reused():
 
 def batch_episode(envs, jobs):
     """Test batch: one value per job, its attempt and the batch's size; 'crash-once' in any job
-    crashes the batch's first attempt."""
+    crashes the batch's first attempt; a 'raise' job fails alone (JobError)."""
+    from envs.workers import JobError
+
     if any(job.payload == "crash-once" for job in jobs) and jobs[0].attempt == 1:
         os._exit(4)
-    return [("batch", job.job_id, len(jobs), job.attempt, os.getpid()) for job in jobs]
+    return [
+        JobError("ValueError: this job's env")
+        if job.payload == "raise"
+        else ("batch", job.job_id, len(jobs), job.attempt, os.getpid())
+        for job in jobs
+    ]
 
 
 def test_batches_are_consecutive_jobs_of_one_key_whatever_the_worker_count():
@@ -131,6 +138,15 @@ def test_batches_need_an_env_and_a_batch_fn():
         WorkerPool(1, episode, batch=2)
     with pytest.raises(ValueError, match="batch must be an int >= 1"):
         WorkerPool(1, episode, batch=0, batch_fn=batch_episode)
+
+
+@pytest.mark.slow
+def test_a_job_of_a_batch_can_fail_alone():
+    jobs = [Job("libero_object", 0, payload=p, batch_key="a") for p in ("x", "raise", "y")]
+    with WorkerPool(1, episode, batch=3, batch_fn=batch_episode, timeout_s=300) as pool:
+        x, bad, y = pool.run(jobs)
+    assert x.ok and y.ok and x.value[2] == 3
+    assert not bad.ok and bad.error == "ValueError: this job's env" and bad.value is None
 
 
 @pytest.mark.slow
