@@ -21,8 +21,8 @@ listed in the store's `rollout` attribute under `lost`, with the reason.
 `policy_episode` is the worker-side episode of both rollouts and evaluation (`seil_core.evaluate`);
 `policy_episodes` steps a batch of them side by side in one worker (`env_batch` episodes of one
 task and one model, their envs sharing one compiled scene), the policy choosing every live
-episode's action in one forward pass: at `ENV_BATCH` = 8 the policy takes about 8% of a step
-instead of 27% (bench/envs.py). Which episodes form a batch is fixed by the job list, so a run's
+episode's action in one forward pass: at `ENV_BATCH` = 8 the policy takes 6-9% of a step
+instead of 20-28% (bench/envs.py). Which episodes form a batch is fixed by the job list, so a run's
 results do not depend on the worker count; they do depend on `env_batch`, at float precision (a
 forward pass over 8 rows rounds differently from one over 1), which is why it is recorded and in
 the stage keys.
