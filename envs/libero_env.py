@@ -613,7 +613,12 @@ class LiberoEnv:
     def close(self) -> None:
         """Free the env (one whose model others share after them: it frees the renderers)."""
         if self.shares_model:
+            # The model and renderers are `like`'s; robosuite's close would only free this env's
+            # MjData, at the price of a full gc.collect() (0.08 s) per env: dropped instead, freed
+            # with the next collection.
             self._renderers = {}
+            self.raw = None
+            return
         for renderer in self._renderers.values():
             # mujoco 2.3.7's Renderer has no close(); free its GL resources explicitly.
             renderer._mjr_context.free()

@@ -149,7 +149,8 @@ def _envs_for(envs: collections.OrderedDict, job: Job, n: int, max_envs: int) ->
                 like=held[0] if held else None,
             )
         )
-        release_build_memory()
+        if len(held) == 1:  # a compile (or a model cache load), and any evicted envs: give it back
+            release_build_memory()
     return held[:n]
 
 
