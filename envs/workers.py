@@ -12,12 +12,14 @@ worker (bench/memory.py). Jobs arrive task by task and the pool gives a worker t
 it holds first, so keeping one env rebuilds nothing in rollouts or evaluations.
 
 Batches (`batch` > 1 with a `batch_fn`): jobs with the same env and the same `batch_key` (not
-None) are sent to one worker together, up to `batch` of them, and `batch_fn(envs, jobs)` steps
-them side by side, one env each (a policy then runs one forward pass over all of them: see
-`seil_core.rollout.policy_episodes`). The extra envs share the first one's compiled model
-(`envs.libero_env.make(like=...)`: ~5 MB each instead of a scene's 100-230 MB). Which jobs form a
-batch depends on the job list and `batch` alone (consecutive jobs of one key in list order), never
-on the number of workers or on timing, so results stay the same at any worker count.
+None) are sent to one worker together, up to `UNIT_BATCHES` x `batch` of them, and
+`batch_fn(envs, jobs)` steps them side by side on `batch` envs (fewer if there are fewer jobs),
+an env whose episode ended taking the next job (a policy then runs one forward pass over all the
+live ones: see `seil_core.rollout.policy_episodes`). The extra envs share the first one's compiled
+model (`envs.libero_env.make(like=...)`: ~5 MB each instead of a scene's 100-230 MB). Which jobs
+form a batch depends on the job list and `batch` alone (a key's jobs in list order, cut into
+near-equal parts), never on the number of workers or on timing, so results stay the same at any
+worker count.
 
 Every job yields exactly one Result: a worker that crashes (segfault, os._exit) or hangs past
 `timeout_s` (per job of its batch) is killed and replaced, and its jobs are retried (`retries`
@@ -46,6 +48,10 @@ from envs.eaug import EAug
 
 # Environment of every worker process, set before the interpreter starts.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+# Jobs a batch holds: at most this many times `batch` (its envs), so that an env whose episode ended
+# takes another job and the batch stays full, while a suite's jobs still make enough batches for
+# many workers (10 tasks x 50 episodes at batch 8: 30 batches of 16-17 jobs).
+UNIT_BATCHES = 3
 # `mujoco_gl` of a pool whose jobs never render (state observations, no video): no GL library is
 # loaded in its workers (envs.libero_env.import_robosuite); a render there fails with a clear error.
 NO_GL = "disable"
@@ -154,7 +160,7 @@ def _envs_for(envs: collections.OrderedDict, job: Job, n: int, max_envs: int) ->
     return held[:n]
 
 
-def _worker_main(conn, episode_fn: Callable, max_envs: int, batch_fn: Callable | None = None) -> None:
+def _worker_main(conn, episode_fn: Callable, max_envs: int, batch_fn: Callable | None = None, batch: int = 1) -> None:
     envs: collections.OrderedDict = collections.OrderedDict()  # env key -> the envs of that key
     while True:
         try:
@@ -168,7 +174,8 @@ def _worker_main(conn, episode_fn: Callable, max_envs: int, batch_fn: Callable |
         t0 = time.perf_counter()
         try:
             key = jobs[0].env_key
-            held = _envs_for(envs, jobs[0], len(jobs), max_envs) if key is not None else [None] * len(jobs)
+            n = min(len(jobs), batch)  # a batch's envs; its jobs may be more
+            held = _envs_for(envs, jobs[0], n, max_envs) if key is not None else [None] * n
             if len(jobs) > 1:
                 values = list(batch_fn(held, list(jobs)))
                 if len(values) != len(jobs):
@@ -201,10 +208,13 @@ def _environ(values: dict[str, str]):
 
 
 class _Worker:
-    def __init__(self, ctx, episode_fn, max_envs: int, env: dict[str, str], batch_fn=None):
+    def __init__(self, ctx, episode_fn, max_envs: int, env: dict[str, str], batch_fn=None, batch: int = 1):
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(
-            target=_worker_main, args=(child, episode_fn, max_envs, batch_fn), daemon=True, name="seil-env-worker"
+            target=_worker_main,
+            args=(child, episode_fn, max_envs, batch_fn, batch),
+            daemon=True,
+            name="seil-env-worker",
         )
         with _environ(env):
             self.process.start()
@@ -296,8 +306,8 @@ class WorkerPool:
 
     def units(self, jobs: Sequence[Job]) -> list[tuple[Job, ...]]:
         """What the workers are sent: each job alone, or (`batch` > 1) the jobs of one env and one
-        `batch_key` in list order, cut into ceil(n / batch) batches of near-equal size (10 jobs at
-        batch 8: 5 + 5, not 8 + 2), in the order of their first job."""
+        `batch_key` in list order, cut into ceil(n / (UNIT_BATCHES x batch)) batches of near-equal
+        size (50 jobs at batch 8: 17 + 17 + 16), in the order of their first job."""
         if self.batch == 1:
             return [(job,) for job in jobs]
         keyed: dict[tuple, list[Job]] = {}
@@ -317,7 +327,7 @@ class WorkerPool:
                 units.append((item,))
                 continue
             group = keyed[item]
-            n = -(-len(group) // self.batch)  # batches
+            n = -(-len(group) // (UNIT_BATCHES * self.batch))  # batches
             size, extra = divmod(len(group), n)
             start = 0
             for i in range(n):
@@ -368,7 +378,7 @@ class WorkerPool:
             if not idle:
                 if len(self._workers) >= self.n_workers:
                     return
-                idle = [_Worker(self._ctx, self.episode_fn, self.max_envs, self._env, self.batch_fn)]
+                idle = [_Worker(self._ctx, self.episode_fn, self.max_envs, self._env, self.batch_fn, self.batch)]
                 self._workers.append(idle[0])
             for w in idle:
                 if not queue:

@@ -162,35 +162,47 @@ def batchable(actor: ActorSpec) -> bool:
 
 def policy_episodes(envs: Sequence, jobs: Sequence[Job]) -> list[dict]:
     """Worker-side: the jobs' episodes stepped side by side, one env each (`envs.workers` batches:
-    jobs of one env key and one actor), the policy choosing every live episode's action in one
-    forward pass (`PolicyRunner.actions`). Each episode is `policy_episode`'s, to float precision
-    (a batched forward pass rounds differently); its `act_seconds` and `seconds` count its share
-    of each pass. An error of one episode's observation ends that episode; an error of the pass
-    ends every live one (both as policy errors, recorded); an exception of one episode's env
+    jobs of one env key and one actor; there may be more jobs than envs): the first len(envs) start
+    at once, and an env whose episode ends starts the next job, so the batch stays full until the
+    jobs run out. Per step the policy chooses every live episode's action in one forward pass
+    (`PolicyRunner.actions`). Each episode is `policy_episode`'s, to float precision (a batched
+    forward pass rounds differently); its `act_seconds` and `seconds` count its share of each pass.
+    Which job starts in which env, and when, follows from the jobs alone, so a batch's results are
+    the same on every run. An error of one episode's observation ends that episode; an error of the
+    pass ends every live one (both as policy errors, recorded); an exception of one episode's env
     (its reset or a step) fails that job alone (`envs.workers.JobError`), as it would alone."""
+    import traceback
+
     spec: EpisodeSpec = jobs[0].payload
     if len({job.payload.actor for job in jobs}) != 1:
         raise ValueError("a batch's jobs must share one actor")
-    if not batchable(spec.actor) or len(jobs) == 1:
-        return [policy_episode(env, job) for env, job in zip(envs, jobs)]
-    import traceback
-
+    if not batchable(spec.actor) or len(envs) == 1:
+        return [policy_episode(envs[i % len(envs)], job) for i, job in enumerate(jobs)]
     runner = actor_for(spec.actor, envs[0])
     cpu0 = time.process_time()
-    episodes: list[_Episode] = []
-    errors: dict[int, JobError] = {}  # job position -> what its env raised
-    for i, (env, job) in enumerate(zip(envs, jobs)):
-        try:
-            ep = _Episode(env, job)
-        except Exception:
-            errors[i] = JobError(traceback.format_exc())
-            continue
-        ep.state, ep.position = runner.start(env.spec.name), i
-        episodes.append(ep)
-    # wall seconds each episode accounts for: its reset, its steps, its share of each pass
-    share = {id(ep): ep.reset_s for ep in episodes}
+    out: list = [None] * len(jobs)
+    share: dict[int, float] = {}  # job position -> wall seconds it accounts for (reset, steps, share of passes)
+    episodes: dict[int, _Episode] = {}
+    queue = list(range(len(jobs)))[::-1]  # job positions, the next one last
+
+    def start(env) -> _Episode | None:
+        """The next job's episode in `env` (None when the jobs ran out); a job whose reset raised
+        fails alone and the next one is tried."""
+        while queue:
+            i = queue.pop()
+            try:
+                ep = _Episode(env, jobs[i])
+            except Exception:
+                out[i] = JobError(traceback.format_exc())
+                continue
+            ep.state, ep.position = runner.start(env.spec.name), i
+            share[i] = ep.reset_s
+            episodes[i] = ep
+            return ep
+        return None
+
+    live = [ep for ep in (start(env) for env in envs) if ep is not None]
     with _inference(spec.actor):
-        live = [ep for ep in episodes if not ep.done]
         while live:
             t0 = time.perf_counter()
             ready = []
@@ -213,19 +225,24 @@ def policy_episodes(envs: Sequence, jobs: Sequence[Job]) -> list[dict]:
                 try:
                     ep.step(action)
                 except Exception:
-                    errors[ep.position] = JobError(traceback.format_exc())
+                    out[ep.position] = JobError(traceback.format_exc())
                     ep.done = True
-                share[id(ep)] += per_episode + time.perf_counter() - t1
-            live = [ep for ep in live if not ep.done]
+                share[ep.position] += per_episode + time.perf_counter() - t1
+            still = []
+            for ep in live:
+                if not ep.done:
+                    still.append(ep)
+                    continue
+                nxt = start(ep.env)  # the ended episode's env takes the next job
+                if nxt is not None:
+                    still.append(nxt)
+            live = still
     cpu = time.process_time() - cpu0
     total = sum(share.values()) or 1.0
-    out: list = [None] * len(jobs)
-    for ep in episodes:
-        if ep.position not in errors:
-            ep.loop_s = share[id(ep)] - ep.reset_s
-            out[ep.position] = ep.result(seconds=share[id(ep)], cpu_seconds=cpu * share[id(ep)] / total)
-    for i, error in errors.items():
-        out[i] = error
+    for i, ep in episodes.items():
+        if out[i] is None:
+            ep.loop_s = share[i] - ep.reset_s
+            out[i] = ep.result(seconds=share[i], cpu_seconds=cpu * share[i] / total)
     return out
 
 

@@ -121,14 +121,15 @@ def batch_episode(envs, jobs):
 
 
 def test_batches_are_consecutive_jobs_of_one_key_whatever_the_worker_count():
-    jobs = [Job("s", t, payload=i, batch_key="a", job_id=i) for i, t in enumerate([0, 0, 1, 0, 0, 1, 0])]
-    jobs.append(Job("s", 0, payload="solo", job_id=7))  # no batch_key: alone
-    jobs.append(Job("s", 0, payload="b", batch_key="b", job_id=8))  # another actor: its own batch
-    pool = WorkerPool(1, episode, batch=3, batch_fn=batch_episode)
+    tasks = [0, 0, 1, 0, 0, 1, 0, 0, 0, 0, 0]
+    jobs = [Job("s", t, payload=i, batch_key="a", job_id=i) for i, t in enumerate(tasks)]
+    jobs.append(Job("s", 0, payload="solo", job_id=11))  # no batch_key: alone
+    jobs.append(Job("s", 0, payload="b", batch_key="b", job_id=12))  # another actor: its own batch
+    pool = WorkerPool(1, episode, batch=2, batch_fn=batch_episode)  # at most UNIT_BATCHES x 2 = 6 jobs a batch
     units = [[j.job_id for j in u] for u in pool.units(jobs)]
-    assert units == [[0, 1, 3], [4, 6], [2, 5], [7], [8]]  # 5 jobs of task 0 at batch 3: 3 + 2
-    assert [[j.job_id for j in u] for u in WorkerPool(4, episode, batch=3, batch_fn=batch_episode).units(jobs)] == units
-    assert [[j.job_id for j in u] for u in WorkerPool(1, episode).units(jobs)] == [[i] for i in range(9)]
+    assert units == [[0, 1, 3, 4, 6], [7, 8, 9, 10], [2, 5], [11], [12]]  # 9 jobs of task 0: 5 + 4
+    assert [[j.job_id for j in u] for u in WorkerPool(4, episode, batch=2, batch_fn=batch_episode).units(jobs)] == units
+    assert [[j.job_id for j in u] for u in WorkerPool(1, episode).units(jobs)] == [[i] for i in range(13)]
 
 
 def test_batches_need_an_env_and_a_batch_fn():
