@@ -9,6 +9,11 @@ the wall time of each evaluation (2 workers), a real workload's speed at each ba
 
     python bench/env_batch.py [--runs cpu-evolve-libero_object-1shot-seil-seed3 ...] [--round 0]
                               [--model base] [--batches 1 8] [--out bench/out/env_batch.json]
+    python bench/env_batch.py --share [--tasks 0 1 2 3] [--batches 1 4 8 16]
+
+`--share`: where a real evaluation's step goes at each batch size: the first run's checkpoint on
+`--tasks` x its episodes per task (official states, its horizon), 2 workers, the policy's share of
+each step from the episodes' own `act_seconds` and `loop_seconds` (what `policy_episodes` counts).
 
 The checkpoints are the runs' own, under the artifact root (`--root`, default artifacts/): a
 fresh clone has none until `results/run.sh` has made the runs there; the committed evaluation JSONs
@@ -61,16 +66,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--root", default="artifacts", help="artifact root holding the runs' checkpoints")
     ap.add_argument("--results", default="results")
     ap.add_argument("--out", help="write the figures as JSON here")
+    ap.add_argument("--share", action="store_true", help="the policy's share of a step by batch size (docstring)")
+    ap.add_argument("--tasks", nargs="+", type=int, default=[0, 1, 2, 3], help="tasks of --share")
     args = ap.parse_args(argv)
+    if args.share:
+        return share(args)
 
     rows = []
     for run in args.runs:
         cfg = RunConfig.from_yaml(Path(args.results) / "runs" / run / "config.yaml")
         rnd = f"round-{args.round:03d}"
-        committed = json.loads((Path(args.results) / "runs" / run / rnd / f"eval-{args.model}.json").read_text())
-        ckpt = Path(args.root) / "runs" / run / rnd / "policy" / Path(committed["official"]["policy"]).name
-        if not ckpt.exists():
-            raise SystemExit(f"{ckpt}: no checkpoint (make the run under --root first)")
+        ckpt, committed = checkpoint_of(args, run)
         for view in args.views:
             done = committed[view]
             eaug = EAug(**done["eaug"]) if done["eaug"] else None
@@ -116,6 +122,67 @@ def main(argv=None) -> dict:
         wall, steps = sum(r["wall_seconds"] for r in mine), sum(r["env_steps"] for r in mine)
         print(f"env_batch {batch}: same outcome {same}/{n}; {steps} steps in {wall:.0f} s ({steps / wall:.0f} steps/s)")
     result = {"rows": rows, "runs": args.runs, "round": args.round, "model": args.model}
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(result, indent=1))
+    return result
+
+
+def checkpoint_of(args, run: str) -> tuple[Path, dict]:
+    rnd = f"round-{args.round:03d}"
+    committed = json.loads((Path(args.results) / "runs" / run / rnd / f"eval-{args.model}.json").read_text())
+    ckpt = Path(args.root) / "runs" / run / rnd / "policy" / Path(committed["official"]["policy"]).name
+    if not ckpt.exists():
+        raise SystemExit(f"{ckpt}: no checkpoint (make the run under --root first)")
+    return ckpt, committed
+
+
+def share(args) -> dict:
+    """`--share` (module docstring)."""
+    from envs.workers import NO_GL, Job
+    from seil_core.actors import resolve_policy
+    from seil_core.config import RunConfig
+    from seil_core.rollout import EpisodeSpec, batch_key, policy_pool
+
+    run = args.runs[0]
+    cfg = RunConfig.from_yaml(Path(args.results) / "runs" / run / "config.yaml")
+    ckpt, committed = checkpoint_of(args, run)
+    res = resolve_policy(str(ckpt), cfg.suite, ema=args.model == "ema")
+    spec = EpisodeSpec(res.spec, horizon=cfg.horizon, record=False)
+    episodes = committed["official"]["episodes_per_task"]
+    rows = []
+    for batch in args.batches:
+        jobs = [
+            Job(cfg.suite, t, init_state=j, payload=spec, textures=False, batch_key=batch_key(res.spec), job_id=(t, j))
+            for t in args.tasks
+            for j in range(episodes)
+        ]
+        with policy_pool(args.workers, batch, mujoco_gl=NO_GL) as pool:
+            t0 = time.perf_counter()
+            results = pool.run(jobs)
+            wall = time.perf_counter() - t0
+        values = [r.value for r in results]
+        steps = sum(v["steps"] for v in values)
+        act, loop = sum(v["act_seconds"] for v in values), sum(v["loop_seconds"] for v in values)
+        row = {
+            "env_batch": batch,
+            "episodes": len(jobs),
+            "env_steps": steps,
+            "wall_seconds": round(wall, 1),
+            "steps_per_s": round(steps / wall, 1),
+            "act_ms_per_step": round(1000 * act / steps, 3),
+            "rest_ms_per_step": round(1000 * (loop - act) / steps, 3),
+            "policy_share": act / loop,
+            "successes": sum(v["success"] for v in values),
+        }
+        rows.append(row)
+        print(
+            f"env_batch {batch}: {steps} steps in {wall:.1f} s ({row['steps_per_s']:.0f} steps/s); per step the "
+            f"policy {row['act_ms_per_step']:.3f} ms, the rest {row['rest_ms_per_step']:.3f} ms (policy share "
+            f"{row['policy_share']:.1%}); successes {row['successes']}",
+            flush=True,
+        )
+    result = {"share": rows, "run": run, "tasks": args.tasks, "workers": args.workers}
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(result, indent=1))
