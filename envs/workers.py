@@ -37,6 +37,7 @@ import glob
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -193,6 +194,13 @@ def _worker_main(conn, episode_fn: Callable, max_envs: int, batch_fn: Callable |
         _close_all(held)
 
 
+# A spawned worker inherits os.environ as it is when it starts, so its own values (`_environ`) are
+# set in the parent for the start only; pools in different threads (a round's base and EMA stages)
+# may want different values (an evaluation's MUJOCO_GL=disable, a rollout's egl): every start, and
+# every read of the parent's own value, holds this lock, so no worker sees another pool's values.
+_SPAWN = threading.Lock()
+
+
 @contextlib.contextmanager
 def _environ(values: dict[str, str]):
     old = {k: os.environ.get(k) for k in values}
@@ -216,7 +224,7 @@ class _Worker:
             daemon=True,
             name="seil-env-worker",
         )
-        with _environ(env):
+        with _SPAWN, _environ(env):
             self.process.start()
         child.close()
         self.unit: tuple[Job, ...] | None = None  # the jobs it is running (one, or a batch)
@@ -296,7 +304,8 @@ class WorkerPool:
         self.timeout_s = timeout_s
         self.retries = retries
         self.max_envs = max_envs_per_worker
-        gl = mujoco_gl or os.environ.get("MUJOCO_GL", "egl")
+        with _SPAWN:  # not while another pool's start has changed it
+            gl = mujoco_gl or os.environ.get("MUJOCO_GL", "egl")
         self._env = {**WORKER_ENV, "MUJOCO_GL": gl}
         if gl in ("egl", "osmesa"):
             self._env["PYOPENGL_PLATFORM"] = gl

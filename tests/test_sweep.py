@@ -434,15 +434,23 @@ def test_finished_compares_the_stages_a_run_recorded(tmp_path, monkeypatch):
     assert finished(run, cfg) is True
 
 
-def test_committed_counts_only_the_chosen_rows():
+def test_committed_counts_only_the_chosen_rows(monkeypatch):
     """`results/run.sh step SWEEP SEED SUITE SHOTS ROW...` skips a step when the runs of those rows are
     committed, whatever the other rows: cpu-evolve's libero_spatial 2-shot seed 0 has its `seil` and
-    `control` runs in results/, not the fine-tuned ones."""
+    `control` runs in results/, not the fine-tuned ones. Judged as by the code that made them (their
+    summaries' stage codes): under other code every committed run is not done, the line after."""
+    import flows.sweep as sweep_module
     from flows.sweep import committed
 
     repo = Path(__file__).resolve().parent.parent
     sweep = repo / "configs" / "sweeps" / "cpu-evolve.yaml"
     kw = {"results": repo / "results", "seeds": [0], "suites": ["libero_spatial"], "shots": [2]}
+    run = repo / "results" / "runs" / "cpu-evolve-libero_spatial-2shot-seil-seed0"
+    made_by = json.loads((run / "summary.json").read_text())["stage_codes"]
+    now = sweep_module.stage_codes()
+    monkeypatch.setattr(sweep_module, "stage_codes", lambda: {**now, **made_by})
     assert committed(sweep, rows=["seil", "control"], **kw)
     assert not committed(sweep, rows=["seil", "seil-finetune"], **kw)
     assert not committed(sweep, **kw)
+    monkeypatch.setattr(sweep_module, "stage_codes", lambda: {**made_by, "evaluate": "other code"})
+    assert not committed(sweep, rows=["seil", "control"], **kw)

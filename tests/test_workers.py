@@ -173,3 +173,27 @@ def test_a_worker_that_died_while_idle_is_a_crash_and_its_job_is_retried():
         assert pool.replaced == 1
     assert second.ok and second.attempts == 2 and second.worker_pid != first.worker_pid
     assert "worker crashed (killed by SIGKILL)" in second.history[0]
+
+
+@pytest.mark.slow
+def test_pools_started_side_by_side_keep_their_own_gl():
+    """A round's base and EMA stages start pools in two threads, an evaluation's with MUJOCO_GL=disable
+    and a rollout's with the default: each worker gets its own pool's value, never the other's (a
+    worker inherits the parent's environment as it is at its start)."""
+    import threading
+
+    from envs.workers import NO_GL
+
+    seen = {"off": [], "default": []}
+
+    def start(kind, gl):
+        for _ in range(4):
+            with WorkerPool(2, episode, timeout_s=60, **({"mujoco_gl": gl} if gl else {})) as pool:
+                seen[kind] += [r.value[1] for r in pool.run([Job(None, payload="threads")] * 2)]
+
+    other = threading.Thread(target=start, args=("off", NO_GL))
+    other.start()
+    start("default", None)
+    other.join()
+    assert seen["off"] == [NO_GL] * 8
+    assert seen["default"] == [os.environ.get("MUJOCO_GL", "egl")] * 8
