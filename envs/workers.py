@@ -79,6 +79,17 @@ class Job:
     batch_key: Any = None  # jobs of one env and one (not None) batch_key may be stepped together
 
     @property
+    def build(self) -> dict[str, Any]:
+        """The keyword arguments of the env this job runs in (`envs.libero_env.make` and the like)."""
+        return {
+            "obs": self.obs,
+            "image_size": self.image_size,
+            "antialias": self.antialias,
+            "sim": self.sim,
+            "textures": self.textures,
+        }
+
+    @property
     def env_key(self) -> tuple | None:
         if self.suite is None:
             return None
@@ -144,18 +155,7 @@ def _envs_for(envs: collections.OrderedDict, job: Job, n: int, max_envs: int) ->
     envs.move_to_end(key)
     held = envs[key]
     while len(held) < n:
-        held.append(
-            make(
-                job.suite,
-                job.task,
-                obs=job.obs,
-                image_size=job.image_size,
-                antialias=job.antialias,
-                sim=job.sim,
-                textures=job.textures,
-                like=held[0] if held else None,
-            )
-        )
+        held.append(make(job.suite, job.task, **job.build, like=held[0] if held else None))
         if len(held) == 1:  # a compile (or a model cache load), and any evicted envs: give it back
             release_build_memory()
     return held[:n]

@@ -63,16 +63,7 @@ def variant_episode(env, job: Job) -> dict:
     if key not in _ENVS:
         while _ENVS:
             _ENVS.popitem()[1].close()
-        _ENVS[key] = make_variant(
-            p.suite,
-            p.variant,
-            job.task,
-            obs=job.obs,
-            image_size=job.image_size,
-            antialias=job.antialias,
-            sim=job.sim,
-            textures=job.textures,
-        )
+        _ENVS[key] = make_variant(p.suite, p.variant, job.task, **job.build)
         release_build_memory()
     return policy_episode(_ENVS[key], replace(job, payload=p.episode))
 
